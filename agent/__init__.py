@@ -1,0 +1,12 @@
+"""The global-workspace agent of Garrido-Merchán, Molina and Mendoza (2020), as MODEL.md fixes it.
+
+Importable without Optuna: environments, parameters, one run, and the nine-environment suite.
+"""
+
+from agent._environment import SUITE, Environment, make_environment
+from agent._params import Params
+from agent._simulate import METRICS, REGIMES, Result, Series, simulate
+from agent._suite import SUITE_COLUMNS, run_suite
+
+__all__ = ["METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "Environment", "Params", "Result",
+           "Series", "make_environment", "run_suite", "simulate"]

@@ -1,0 +1,88 @@
+"""Run one agent in one environment and compute its metrics (MODEL.md §5)."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from agent._environment import Environment
+from agent._kernel import pack, run_kernel, warm_up
+from agent._params import Params
+from agent._reference import run_reference
+
+METRICS: tuple[str, ...] = ("MH", "MWG", "FH", "HSD", "NI", "WGFP", "MTI")
+"""The paper's metrics, in its table order."""
+REGIMES: tuple[str, ...] = ("good", "risk", "critical")
+
+
+@dataclasses.dataclass(frozen=True)
+class Series:
+    """Per-iteration record of a run, length NI (index t−1 is iteration t)."""
+
+    happiness: np.ndarray
+    wg: np.ndarray
+    position: np.ndarray
+    """(NI, 2) row, column after the move."""
+    chosen: np.ndarray
+    """(NI, 2) direction d, magnitude k of the executed tuple."""
+    regime: np.ndarray
+    """Start-of-step regime: 0 good, 1 risk, 2 critical (names in `REGIMES`)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Result:
+    """Metrics of one run: FH, MH, HSD, NI, WGFP, MWG, MTI and whether the agent died."""
+
+    FH: float
+    MH: float
+    HSD: float
+    NI: int
+    WGFP: float
+    MWG: float
+    MTI: float
+    """Mean wall-clock milliseconds per iteration (whole run / NI; a speed figure)."""
+    died: bool
+    series: Series | None = None
+
+    def metrics(self) -> dict[str, float | int | bool]:
+        return {**{k: getattr(self, k) for k in METRICS}, "died": self.died}
+
+
+def simulate(env: Environment, params: Params, *, seed: int, iterations: int | None = None,
+             record: bool = False, reference: bool = False) -> Result:
+    """Run one agent with its own generator seeded `seed`; T = `iterations` or params.iterations.
+
+    `reference=True` runs the plain-Python definition instead of the compiled kernel (slow).
+    """
+    T = params.iterations if iterations is None else iterations
+    if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
+        raise ValueError(f"`iterations` must be an integer >= 1, got {T!r}")
+    rng = np.random.default_rng(seed)
+    if not reference:
+        warm_up()
+    start = time.perf_counter()
+    if reference:
+        log = run_reference(env.satisfaction, env.start, params, rng, int(T))
+        ni = len(log["happiness"])
+        series = Series(log["happiness"], log["wg"], np.stack([log["row"], log["col"]], 1),
+                        np.stack(np.divmod(log["tuple"], env.magnitudes), 1), log["regime"])
+    else:
+        series, ni = _run_compiled(env, params, rng, int(T))
+    elapsed = time.perf_counter() - start
+    h, wg = series.happiness, series.wg
+    return Result(FH=float(h[-1]), MH=float(h.mean()), HSD=float(h.std()), NI=ni,
+                  WGFP=float(wg[-1]), MWG=float(wg.mean()), MTI=1000.0 * elapsed / ni,
+                  died=bool(ni < T or h[-1] < params.tau_d), series=series if record else None)
+
+
+def _run_compiled(env: Environment, params: Params, rng: np.random.Generator,
+                  T: int) -> tuple[Series, int]:
+    h, wg = np.empty(T), np.empty(T)
+    row, col, chosen, regime = (np.empty(T, dtype=np.int64) for _ in range(4))
+    r0, c0 = env.start
+    ni = run_kernel(env.satisfaction, r0, c0, pack(params), rng, T, h, wg, row, col, chosen, regime)
+    series = Series(h[:ni], wg[:ni], np.stack([row[:ni], col[:ni]], 1),
+                    np.stack(np.divmod(chosen[:ni], env.magnitudes), 1), regime[:ni])
+    return series, ni

@@ -1,0 +1,32 @@
+"""The nine-environment suite: every (draw, environment) run, with common random numbers."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import pandas as pd
+
+from agent._environment import SUITE, make_environment
+from agent._params import Params
+from agent._simulate import METRICS, simulate
+
+SUITE_COLUMNS: tuple[str, ...] = ("draw", "env", *METRICS[:-1], "MTI", "died")
+
+
+def run_suite(params: Params, *, iterations: int, draws: int, seed: int = 0,
+              envs: Sequence[str] = SUITE, first_draw: int = 0) -> pd.DataFrame:
+    """One row per (draw, environment): draw, env, MH, MWG, FH, HSD, NI, WGFP, MTI, died.
+
+    Environments and agent seeds depend only on (seed, draw, environment), never on `params`, so
+    every call with the same seeds sees the same grids and agents (common random numbers).
+    Draws are first_draw … first_draw + draws − 1.
+    """
+    if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
+        raise ValueError(f"`draws` must be an integer >= 1, got {draws!r}")
+    rows = []
+    for draw in range(first_draw, first_draw + draws):
+        for name in envs:
+            env = make_environment(name, seed=seed, draw=draw)
+            result = simulate(env, params, seed=env.agent_seed, iterations=iterations)
+            rows.append({"draw": draw, "env": name, **result.metrics()})
+    return pd.DataFrame(rows, columns=list(SUITE_COLUMNS))

@@ -1,0 +1,1 @@
+"""The shipped study files (YAML), installed as package data."""
