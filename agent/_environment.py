@@ -80,7 +80,7 @@ def build_grid(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray, n
     return grid, pref_ids
 
 
-@functools.lru_cache(maxsize=128)
+@functools.lru_cache(maxsize=256)  # ~28 draws of the suite (~100 MB each)
 def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
     """The environment `name` ("ES100M5", …) of draw `draw` of the suite seeded `seed`.
 

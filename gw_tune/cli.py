@@ -103,12 +103,144 @@ def _plain(value):
     return value.item() if hasattr(value, "item") else value
 
 
+# ----------------------------------------------------------------------------- tuning
+
+def _spec(args: argparse.Namespace):
+    from tuning import load_study
+
+    try:
+        return load_study(args.study)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _storage(args: argparse.Namespace):
+    from tuning import open_storage
+
+    try:
+        return open_storage(args.storage)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+@command
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run a study until it holds --trials complete trials (the main job)."""
+    from tuning import ConfigError, build_sampler, describe, run_study
+    from tuning._progress import Progress
+    from tuning._run import last_failure
+
+    if args.study is None:
+        raise UsageError("give a study: gw-tune --study final --trials 200 (or a COMMAND; see --help)")
+    if args.trials < 1 or args.workers < 1:
+        raise UsageError(f"--trials and --workers must be >= 1, got {args.trials} and {args.workers}")
+    spec = _spec(args)
+    try:
+        build_sampler(spec.sampler, 0)
+    except ConfigError as exc:
+        raise UsageError(f"{spec.path}: {exc}") from None
+    _log(args, f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in "
+               f"{describe(args.storage)}")
+    progress = None if args.quiet else Progress(args.trials)
+    try:
+        result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=args.workers,
+                           log=lambda m: _log(args, m), progress=progress)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print("Error: interrupted; the study is stored: run the same command to continue",
+              file=sys.stderr)
+        return 130
+    if progress is not None and result.new_complete:
+        from tuning import load, open_storage
+
+        progress(load(open_storage(args.storage), spec.name), time.perf_counter() - result.elapsed,
+                 result.complete - result.new_complete, force=True)
+    overhead = result.elapsed - result.objective_time / max(args.workers, 1)
+    _log(args, f"{result.new_complete} new complete trials in {result.elapsed:.1f} s "
+               f"(objective {result.objective_time:.1f} s of worker time; "
+               f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")
+    print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed; "
+          f"stored in {describe(args.storage)}")
+    if result.complete < min(args.trials, 1 if not spec.search else args.trials):
+        from tuning import load, open_storage
+
+        reason = last_failure(load(open_storage(args.storage), spec.name))
+        raise RuntimeError(f"the study stopped at {result.complete} complete trials; "
+                           f"last failure: {reason}")
+    return 0
+
+
+@command
+def cmd_studies(args: argparse.Namespace) -> int:
+    """List the studies in a storage with their trial counts."""
+    from tuning import list_studies
+
+    rows = list_studies(_storage(args))
+    _emit(args, rows, columns=("study", "complete", "failed", "running", "waiting", "feasible",
+                               "fingerprint"))
+    return 0
+
+
+@command
+def cmd_show(args: argparse.Namespace) -> int:
+    """Summarise one stored study: fingerprint, provenance, counts and the feasible Pareto set."""
+    from tuning import StudyNotFound, load, summary
+
+    try:
+        study = load(_storage(args), args.study)
+    except StudyNotFound as exc:
+        raise RuntimeError(str(exc)) from None
+    info = summary(study)
+    if args.format != "table":
+        _emit(args, info)
+        return 0
+    prov = info["provenance"] or {}
+    counts = ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v)
+    print(f"study        {info['study']}\nfingerprint  {info['fingerprint']}\n"
+          f"objectives   {', '.join(f'{m} ({d})' for m, d in zip(info['metrics'] or [], info['directions']))}\n"
+          f"trials       {counts}\n"
+          f"created      {prov.get('date')} on {prov.get('host')} by gw-tune {prov.get('gw_tune')} "
+          f"(commit {prov.get('git_commit')}, Python {prov.get('python')})\n"
+          f"sessions     {len(info['sessions'])}")
+    print("\nfeasible Pareto set:")
+    if not info["pareto"]:
+        print("  (none)")
+    for row in info["pareto"]:
+        values = ", ".join(f"{k} {v:.4f}" for k, v in row.items()
+                           if k in (info["metrics"] or []) and v is not None)
+        tag = f" [{row['baseline']}]" if row["baseline"] else ""
+        print(f"  trial {row['trial']}{tag}: {values}, deaths {row['deaths']:.0f}")
+    return 0
+
+
+def _emit(args: argparse.Namespace, data, columns: tuple[str, ...] | None = None) -> None:
+    import pandas as pd
+    import yaml
+
+    if args.format == "json":
+        print(json.dumps(data, indent=2, default=str))
+    elif args.format == "yaml":
+        print(yaml.safe_dump(json.loads(json.dumps(data, default=str)), sort_keys=False), end="")
+    elif not data:
+        print("(no studies)")
+    else:
+        print(pd.DataFrame(data, columns=list(columns) if columns else None).to_string(index=False))
+
+
 # ----------------------------------------------------------------------------- parser
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="gw-tune", description=__doc__.split("\n\n")[0],
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=f"gw-tune {__version__}")
+    parser.add_argument("--study", metavar="NAME|FILE.yaml",
+                        help="run this study: a shipped name (final, smoke, …) or a YAML file")
+    parser.add_argument("--trials", type=int, default=200, metavar="N",
+                        help="complete trials the study should hold in total (default: 200)")
+    parser.add_argument("--workers", type=int, default=1, metavar="K",
+                        help="worker processes on the same storage (default: 1)")
+    _add_storage(parser)
     _add_common(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
@@ -126,7 +258,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--format", choices=("table", "csv", "json"), default="table",
                    help="output format (default: table)")
     _add_common(p)
+
+    p = sub.add_parser("studies", help=cmd_studies.__doc__, description=cmd_studies.__doc__)
+    _add_storage(p)
+    _add_format(p)
+    _add_common(p)
+
+    p = sub.add_parser("show", help=cmd_show.__doc__, description=cmd_show.__doc__)
+    _add_study(p)
+    _add_storage(p)
+    _add_format(p)
+    _add_common(p)
     return parser
+
+
+def _add_study(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--study", required=True, metavar="NAME",
+                        help="the study's name (as in its YAML file's `name`)")
+
+
+def _add_storage(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--storage", metavar="URL", default=None,
+                        help="an Optuna storage: a journal file path or an RDB URL such as "
+                             "postgresql+psycopg2://user@host/db (default: runs/gw-tune.journal)")
+
+
+def _add_format(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--format", choices=("table", "json", "yaml"), default="table",
+                        help="output format (default: table)")
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:

@@ -1,0 +1,16 @@
+# The paper's initial parameter set as a single-trial study (MODEL.md §6; the paper's Table initial_param_eval).
+name: initial
+description: The paper's initial parameters on the suite, T = 100, for comparison.
+suite:
+  envs: all
+  draws: 10
+  iterations: 100
+  seed: 2020
+fixed:
+  base: initial
+search: {}
+objectives:
+  - {metric: MH, direction: maximize}
+  - {metric: MWG, direction: minimize}
+constraints:
+  deaths: 0

@@ -1,0 +1,77 @@
+"""Reading stored studies: lists with counts, one study's summary and Pareto set."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import optuna
+from optuna.trial import FrozenTrial, TrialState
+
+from agent._text import did_you_mean
+from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE
+from tuning._run import ATTR_FINGERPRINT, ATTR_PROVENANCE, ATTR_SPEC, SESSION_PREFIX
+
+
+class StudyNotFound(LookupError):
+    """No study of that name in the storage."""
+
+
+def feasible(trial: FrozenTrial) -> bool:
+    """COMPLETE with every constraint value ≤ 0 (Optuna 5's rule)."""
+    return trial.state == TrialState.COMPLETE and all(v <= 0 for v in trial.constraints.values())
+
+
+def load(storage: optuna.storages.BaseStorage, name: str) -> optuna.Study:
+    names = [s.study_name for s in storage.get_all_studies()]
+    if name not in names:
+        hint = did_you_mean(name, names)
+        where = f"; stored studies: {', '.join(sorted(names))}" if names else "; the storage holds no study"
+        raise StudyNotFound(f"no study named `{name}` in this storage{hint}{where}")
+    return optuna.load_study(study_name=name, storage=storage)
+
+
+def list_studies(storage: optuna.storages.BaseStorage) -> list[dict[str, Any]]:
+    rows = []
+    for frozen in sorted(storage.get_all_studies(), key=lambda s: s.study_name):
+        trials = storage.get_all_trials(frozen._study_id, deepcopy=False)
+        states = [t.state for t in trials]
+        rows.append({"study": frozen.study_name,
+                     "complete": states.count(TrialState.COMPLETE),
+                     "failed": states.count(TrialState.FAIL),
+                     "running": states.count(TrialState.RUNNING),
+                     "waiting": states.count(TrialState.WAITING),
+                     "feasible": sum(feasible(t) for t in trials),
+                     "fingerprint": frozen.user_attrs.get(ATTR_FINGERPRINT)})
+    return rows
+
+
+def trial_row(study: optuna.Study, trial: FrozenTrial) -> dict[str, Any]:
+    names = study.metric_names or [f"value{i}" for i in range(len(study.directions))]
+    row: dict[str, Any] = {"trial": trial.number}
+    row.update({n: v for n, v in zip(names, trial.values or [])})
+    row.update({f"constraint:{k}": v for k, v in trial.constraints.items()})
+    row["deaths"] = trial.user_attrs.get(ATTR_AGGREGATES, {}).get("deaths")
+    row["baseline"] = trial.user_attrs.get(ATTR_BASELINE)
+    row["params"] = dict(trial.params)
+    return row
+
+
+def summary(study: optuna.Study) -> dict[str, Any]:
+    """Fingerprint, provenance, sessions, counts by state and the feasible Pareto set."""
+    trials = study.get_trials(deepcopy=False)
+    counts = {state.name.lower(): sum(t.state == state for t in trials) for state in TrialState}
+    counts["feasible"] = sum(feasible(t) for t in trials)
+    attrs = study.user_attrs
+    front = sorted(study.best_trials, key=lambda t: t.number)
+    return {
+        "study": study.study_name,
+        "fingerprint": attrs.get(ATTR_FINGERPRINT),
+        "directions": [d.name.lower() for d in study.directions],
+        "metrics": study.metric_names,
+        "counts": counts,
+        "spec": attrs.get(ATTR_SPEC),
+        "provenance": attrs.get(ATTR_PROVENANCE),
+        "sessions": {k.removeprefix(SESSION_PREFIX): v for k, v in sorted(attrs.items())
+                     if k.startswith(SESSION_PREFIX)},
+        "pareto": [trial_row(study, t) for t in front],
+    }

@@ -1,0 +1,85 @@
+"""The Optuna objective: suggest, run the suite with the study's common random numbers, judge."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import Any
+
+import optuna
+import pandas as pd
+
+from agent import METRICS, Params, run_suite
+from tuning._spec import ParamSpec, StudySpec
+
+# User attrs every trial carries (reports read them; nothing is re-run).
+ATTR_RUNS = "runs"  # per-(draw, environment) metrics, as columns
+ATTR_PARAMS = "agent_params"  # the full agent Params the trial ran
+ATTR_AGGREGATES = "aggregates"  # metric means and the death count
+ATTR_WALL = "wall_time"  # seconds spent in the objective
+ATTR_FAIL = "fail_reason"
+ATTR_WORKER = "worker"  # host:pid:start of the process running the trial
+ATTR_BASELINE = "baseline"
+
+
+def suggest(trial: optuna.Trial, search: tuple[ParamSpec, ...]) -> dict[str, Any]:
+    """Ask Optuna for one value per searched parameter (gaps for `above` entries)."""
+    values: dict[str, Any] = {}
+    for p in search:
+        name = p.optuna_name
+        if p.type == "categorical":
+            values[name] = trial.suggest_categorical(name, list(p.choices))
+        elif p.type == "int":
+            values[name] = trial.suggest_int(name, int(p.low), int(p.high), step=int(p.step or 1),
+                                             log=p.log)
+        else:
+            values[name] = trial.suggest_float(name, p.low, p.high, step=p.step, log=p.log)
+    return values
+
+
+def aggregate(runs: pd.DataFrame) -> dict[str, float]:
+    """Means of the metrics over all runs, and `deaths`, the number of runs that died."""
+    out = {metric: float(runs[metric].mean()) for metric in METRICS}
+    out["deaths"] = float(runs["died"].sum())
+    return out
+
+
+def evaluate(spec: StudySpec, params: Params) -> tuple[pd.DataFrame, dict[str, float]]:
+    """The study's suite for one parameter set: per-run rows and their aggregates."""
+    runs = run_suite(params, iterations=spec.suite.iterations, draws=spec.suite.draws,
+                     seed=spec.suite.seed, envs=spec.suite.envs)
+    return runs, aggregate(runs)
+
+
+def make_objective(spec: StudySpec, worker: str) -> Callable[[optuna.Trial], tuple[float, ...]]:
+    """The objective of `spec`; failures store their reason in the `fail_reason` user attr."""
+
+    def objective(trial: optuna.Trial) -> tuple[float, ...]:
+        trial.set_user_attr(ATTR_WORKER, worker)
+        start = time.perf_counter()
+        try:
+            params = spec.params_from(suggest(trial, spec.search))
+            runs, agg = evaluate(spec, params)
+            trial.set_user_attr(ATTR_PARAMS, params.to_dict())
+            trial.set_user_attr(ATTR_RUNS, runs.to_dict(orient="list"))
+            trial.set_user_attr(ATTR_AGGREGATES, agg)
+            trial.set_user_attr(ATTR_WALL, time.perf_counter() - start)
+            values = tuple(agg[o.metric] for o in spec.objectives)
+            bad = [o.metric for o, v in zip(spec.objectives, values) if not math.isfinite(v)]
+            if bad:
+                raise ValueError(f"objective {', '.join(bad)} is not finite: {values}")
+            for name, limit in spec.constraints.items():
+                trial.set_constraint(name, agg[name] - limit)
+            return values
+        except Exception as exc:
+            trial.set_user_attr(ATTR_FAIL, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+            trial.set_user_attr(ATTR_WALL, time.perf_counter() - start)
+            raise
+
+    return objective
+
+
+def runs_frame(trial: optuna.trial.FrozenTrial) -> pd.DataFrame:
+    """The per-(draw, environment) metrics a trial stored."""
+    return pd.DataFrame(trial.user_attrs[ATTR_RUNS])

@@ -1,0 +1,238 @@
+"""Running a study: create it once, then K worker processes on the same storage until N trials."""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import sys
+import time
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import optuna
+from optuna.study import MaxTrialsCallback
+from optuna.trial import FrozenTrial, TrialState
+
+from agent import Params, make_environment
+from agent._kernel import warm_up
+from tuning._objective import ATTR_BASELINE, ATTR_FAIL, make_objective
+from tuning._provenance import provenance
+from tuning._spec import ConfigError, SamplerSpec, StudySpec
+from tuning._storage import open_storage, reap_dead_trials, worker_id
+
+ATTR_FINGERPRINT = "fingerprint"
+ATTR_SPEC = "spec"
+ATTR_PROVENANCE = "provenance"
+SESSION_PREFIX = "session:"
+MAX_FAILURES = 25  # consecutive failed trials in one worker before it gives up
+
+optuna.logging.set_verbosity(optuna.logging.WARNING)
+warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+
+
+class StudyMismatch(ConfigError):
+    """The stored study was made from a different suite, search space or objectives."""
+
+
+@dataclasses.dataclass
+class RunSummary:
+    complete: int
+    failed: int
+    new_complete: int
+    elapsed: float
+    objective_time: float
+    """Sum of the objective's wall time over the trials completed in this run (all workers)."""
+
+
+def build_sampler(spec: SamplerSpec, seed: int) -> optuna.samplers.BaseSampler:
+    """TPE (multivariate by default), NSGA-II, GP or random, seeded `seed`."""
+    options = dict(spec.options)
+    try:
+        if spec.name == "tpe":
+            return optuna.samplers.TPESampler(**{"multivariate": True, **options}, seed=seed)
+        if spec.name == "nsga2":
+            return optuna.samplers.NSGAIISampler(**options, seed=seed)
+        if spec.name == "random":
+            return optuna.samplers.RandomSampler(**options, seed=seed)
+        _require_torch()
+        return optuna.samplers.GPSampler(**options, seed=seed)
+    except TypeError as exc:
+        raise ConfigError(f"`sampler.options`: {exc}") from None
+
+
+def _require_torch() -> None:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        raise ConfigError("`sampler.name`: gp needs PyTorch, which is not installed "
+                          "(pip install torch; or choose tpe or nsga2)") from None
+
+
+def session_seeds(spec: StudySpec, existing: int, workers: int) -> list[int]:
+    """One sampler seed per worker, derived from the study seed, the worker and the trials so far.
+
+    A resumed study thus never replays the random start-up suggestions of its first session.
+    """
+    return [int(np.random.SeedSequence([spec.sampler.seed, i, existing]).generate_state(1)[0])
+            for i in range(workers)]
+
+
+def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optuna.Study:
+    """Create the study with its attrs and baselines once, or load it and check its fingerprint."""
+    directions = [o.direction for o in spec.objectives]
+    try:
+        study = optuna.create_study(study_name=spec.name, storage=storage, directions=directions)
+        created = True
+    except optuna.exceptions.DuplicatedStudyError:
+        study = optuna.load_study(study_name=spec.name, storage=storage)
+        created = False
+    if created:
+        study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)
+        study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "name": spec.name,
+                                        "description": spec.description,
+                                        "sampler": dataclasses.asdict(spec.sampler),
+                                        "baselines": list(spec.baselines),
+                                        "selection": dataclasses.asdict(spec.selection),
+                                        "file": spec.path})
+        study.set_user_attr(ATTR_PROVENANCE, provenance())
+        study.set_metric_names([o.metric for o in spec.objectives])
+    else:
+        check_fingerprint(spec, study)
+    if not study.user_attrs.get("baselines_enqueued"):
+        for name in spec.baselines:
+            params = Params.preset(name) if name in Params.PRESETS else Params.from_yaml(name)
+            study.enqueue_trial(spec.optuna_values(params), user_attrs={ATTR_BASELINE: name},
+                                skip_if_exists=True)
+        study.set_user_attr("baselines_enqueued", True)
+    return study
+
+
+def check_fingerprint(spec: StudySpec, study: optuna.Study) -> None:
+    stored = study.user_attrs.get(ATTR_FINGERPRINT)
+    if stored == spec.fingerprint:
+        return
+    old = study.user_attrs.get(ATTR_SPEC, {})
+    changed = [k for k in ("suite", "fixed", "search", "objectives", "constraints")
+               if old.get(k) != spec.meaning()[k]]
+    raise StudyMismatch(
+        f"{spec.path}: study `{spec.name}` in this storage was made from a different study file "
+        f"(fingerprint {stored} != {spec.fingerprint}; changed: {', '.join(changed) or '?'}); "
+        f"resuming would mix incomparable trials: give the study a new `name` or use another --storage")
+
+
+def count(study: optuna.Study, state: TrialState) -> int:
+    return len(study.get_trials(deepcopy=False, states=(state,)))
+
+
+def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers: int = 1,
+              log: Callable[[str], None] = lambda _: None,
+              progress: Callable[[optuna.Study, float, int], None] | None = None) -> RunSummary:
+    """Run `spec` until the study holds `trials` COMPLETE trials (across restarts and workers)."""
+    storage = open_storage(storage_url)
+    study = prepare_study(spec, storage)
+    reaped = reap_dead_trials(study)
+    if reaped:
+        log(f"trials {', '.join(map(str, reaped))} were left RUNNING by a dead worker: "
+            f"marked FAIL and enqueued again")
+    if not spec.search:
+        trials = min(trials, 1)  # no search space: every trial would be the same
+    start = time.perf_counter()
+    done_before = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))}
+    before = len(done_before)
+    if before >= trials:
+        log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): nothing to do")
+        return RunSummary(before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
+    existing = len(study.get_trials(deepcopy=False))
+    seeds = session_seeds(spec, existing, workers)
+    study.set_user_attr(f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}",
+                        provenance(trials=trials, workers=workers, worker_seeds=seeds))
+    _warm_environments(spec, log)
+    if workers == 1:
+        _optimize(spec, study, trials, seeds[0], progress, start, before)
+    else:
+        _run_workers(spec, storage_url, study, trials, seeds, progress, start, before)
+    reap_dead_trials(study)
+    return _summary(study, done_before, start)
+
+
+def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
+    """Build every environment once here, so forked workers share them (copy-on-write)."""
+    t0 = time.perf_counter()
+    for draw in range(spec.suite.draws):
+        for name in spec.suite.envs:
+            make_environment(name, seed=spec.suite.seed, draw=draw)
+    warm_up()
+    log(f"built {spec.suite.draws * len(spec.suite.envs)} environments in "
+        f"{time.perf_counter() - t0:.1f} s")
+
+
+class _FailureLimit:
+    """Stop a worker after too many consecutive failed trials (a broken objective, not bad luck)."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit, self.streak = limit, 0
+
+    def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
+        self.streak = self.streak + 1 if trial.state == TrialState.FAIL else 0
+        if self.streak >= self.limit:
+            study.stop()
+
+
+def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
+              progress: Callable[..., None] | None, start: float, before: int) -> None:
+    study.sampler = build_sampler(spec.sampler, seed)
+    callbacks: list[Any] = [MaxTrialsCallback(trials, states=(TrialState.COMPLETE,)),
+                            _FailureLimit(MAX_FAILURES)]
+    if progress is not None:
+        callbacks.append(lambda s, _t: progress(s, start, before))
+    if count(study, TrialState.COMPLETE) < trials:
+        study.optimize(make_objective(spec, worker_id()), catch=(Exception,), callbacks=callbacks)
+
+
+def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: int) -> None:
+    """Entry point of a forked worker: its own storage connection and sampler."""
+    storage = open_storage(storage_url)
+    study = optuna.load_study(study_name=spec.name, storage=storage)
+    try:
+        _optimize(spec, study, trials, seed, None, 0.0, 0)
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, trials: int,
+                 seeds: list[int], progress: Callable[..., None] | None, start: float,
+                 before: int) -> None:
+    """K processes (fork: they inherit the built environments and the compiled kernel)."""
+    ctx = multiprocessing.get_context("fork")
+    procs = [ctx.Process(target=_worker_main, args=(spec, storage_url, trials, seed),
+                         name=f"gw-tune-worker-{i}", daemon=False) for i, seed in enumerate(seeds)]
+    for p in procs:
+        p.start()
+    try:
+        while any(p.is_alive() for p in procs):
+            for p in procs:
+                p.join(timeout=0.5)
+            if any(p.exitcode not in (None, 0) for p in procs):
+                reap_dead_trials(study)
+            if progress is not None:
+                progress(study, start, before)
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join()
+
+
+def _summary(study: optuna.Study, done_before: set[int], start: float) -> RunSummary:
+    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    new = [t for t in done if t.number not in done_before]
+    return RunSummary(complete=len(done), failed=count(study, TrialState.FAIL), new_complete=len(new),
+                      elapsed=time.perf_counter() - start,
+                      objective_time=sum(float(t.user_attrs.get("wall_time", 0.0)) for t in new))
+
+
+def last_failure(study: optuna.Study) -> str | None:
+    failed = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+    return failed[-1].user_attrs.get(ATTR_FAIL) if failed else None

@@ -1,0 +1,431 @@
+"""Study files (YAML) parsed into typed, validated dataclasses; every key is documented in STUDIES.md."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from agent import METRICS, SUITE, Params
+from agent._environment import parse_name
+from agent._text import did_you_mean
+
+AGGREGATES: tuple[str, ...] = (*METRICS, "deaths")
+"""What objectives and constraints can refer to: a metric's mean over all runs, or the death count."""
+SAMPLERS: tuple[str, ...] = ("tpe", "nsga2", "gp", "random")
+SELECTION_RULES: tuple[str, ...] = ("mh-margin", "knee")
+TUNABLE: tuple[str, ...] = tuple(n for n in Params.field_names() if n != "iterations")
+
+KEYS: dict[str, tuple[str, ...]] = {
+    "": ("name", "description", "suite", "fixed", "search", "objectives", "constraints",
+         "sampler", "baselines", "selection"),
+    "suite": ("envs", "draws", "iterations", "seed"),
+    "search.*": ("type", "low", "high", "log", "step", "choices", "above", "max"),
+    "objectives[]": ("metric", "direction"),
+    "sampler": ("name", "seed", "options"),
+    "selection": ("rule", "margin"),
+}
+"""Every key a study file may hold, by section (STUDIES.md documents each; a test checks that)."""
+
+
+class ConfigError(ValueError):
+    """A study file breaks a rule: the message names the file, the key and the rule."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SuiteSpec:
+    envs: tuple[str, ...] = SUITE
+    draws: int = 3
+    iterations: int = 500
+    seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class ParamSpec:
+    """One searched parameter; with `above`, Optuna samples the gap `<name>_gap` over `above`."""
+
+    name: str
+    type: str
+    low: float | None = None
+    high: float | None = None
+    log: bool = False
+    step: float | None = None
+    choices: tuple[Any, ...] | None = None
+    above: str | None = None
+    max: float | None = None
+    """Upper cap of the resulting value (after adding the gap)."""
+
+    @property
+    def optuna_name(self) -> str:
+        return f"{self.name}_gap" if self.above else self.name
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectiveSpec:
+    metric: str
+    direction: str
+
+
+@dataclasses.dataclass(frozen=True)
+class SamplerSpec:
+    name: str = "tpe"
+    seed: int = 0
+    options: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class SelectionSpec:
+    """How one trial is chosen from the feasible Pareto set (see STUDIES.md)."""
+
+    rule: str = "mh-margin"
+    margin: float = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class StudySpec:
+    name: str
+    description: str
+    suite: SuiteSpec
+    fixed: Params
+    search: tuple[ParamSpec, ...]
+    objectives: tuple[ObjectiveSpec, ...]
+    constraints: dict[str, float]
+    sampler: SamplerSpec
+    baselines: tuple[str, ...]
+    selection: SelectionSpec
+    path: str = ""
+
+    def meaning(self) -> dict[str, Any]:
+        """What the fingerprint covers: what a trial's values depend on and how they are judged."""
+        return {
+            "suite": dataclasses.asdict(self.suite),
+            "fixed": self.fixed.to_dict(),
+            "search": [dataclasses.asdict(p) for p in self.search],
+            "objectives": [dataclasses.asdict(o) for o in self.objectives],
+            "constraints": dict(sorted(self.constraints.items())),
+        }
+
+    @property
+    def fingerprint(self) -> str:
+        text = json.dumps(self.meaning(), sort_keys=True, default=list)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def params_from(self, values: dict[str, Any]) -> Params:
+        """The agent's Params for Optuna values keyed by `ParamSpec.optuna_name`."""
+        changes: dict[str, Any] = {}
+        for p in self.search:  # in file order, so `above` refers to an already-set value
+            value = values[p.optuna_name]
+            if p.above:
+                base = changes.get(p.above, getattr(self.fixed, p.above))
+                value = base + value
+                if p.max is not None:
+                    value = min(value, p.max)
+            changes[p.name] = value
+        return self.fixed.replace(**changes)
+
+    def optuna_values(self, params: Params) -> dict[str, Any]:
+        """Inverse of `params_from` for the searched parameters (used to enqueue baselines)."""
+        out = {}
+        for p in self.search:
+            value = getattr(params, p.name)
+            out[p.optuna_name] = value - getattr(params, p.above) if p.above else value
+        return out
+
+
+def resolve_study_path(study: str) -> Path:
+    """A path to a YAML file, or the name of a shipped study (`final` → studies/final.yaml)."""
+    path = Path(study)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise ConfigError(f"{study}: no such study file")
+        return path
+    local = Path("studies") / f"{study}.yaml"
+    if local.is_file():
+        return local
+    shipped = resources.files("studies") / f"{study}.yaml"
+    if shipped.is_file():
+        return Path(str(shipped))
+    names = shipped_studies()
+    raise ConfigError(f"unknown study {study!r}{did_you_mean(study, names)}; shipped studies: "
+                      f"{', '.join(names)} (or give a path to a YAML file)")
+
+
+def shipped_studies() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("studies").iterdir()
+                  if p.name.endswith(".yaml"))
+
+
+def load_study(study: str) -> StudySpec:
+    """Parse and validate a study file (by name or path)."""
+    path = resolve_study_path(study)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+    return parse_study(data, source=str(path))
+
+
+def parse_study(data: Any, *, source: str) -> StudySpec:
+    c = _Checker(source)
+    top = c.mapping(data, "")
+    name = c.string(top, "name", required=True)
+    suite = _parse_suite(c, top.get("suite", {}))
+    fixed = _parse_fixed(c, top.get("fixed", {})).replace(iterations=suite.iterations)
+    search = _parse_search(c, top.get("search", {}), fixed)
+    objectives = _parse_objectives(c, top.get("objectives"))
+    constraints = _parse_constraints(c, top.get("constraints", {}))
+    spec = StudySpec(
+        name=name, description=c.string(top, "description", default=""), suite=suite, fixed=fixed,
+        search=search, objectives=objectives, constraints=constraints,
+        sampler=_parse_sampler(c, top.get("sampler", {})),
+        baselines=_parse_baselines(c, top.get("baselines", [])),
+        selection=_parse_selection(c, top.get("selection", {}), objectives), path=source)
+    _check_corners(c, spec)
+    return spec
+
+
+class _Checker:
+    """Typed access to a YAML tree with one-line errors naming file and key."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, key: str, rule: str) -> ConfigError:
+        return ConfigError(f"{self.source}: `{key}`: {rule}" if key else f"{self.source}: {rule}")
+
+    def mapping(self, value: Any, section: str, *, keys: str | None = None) -> dict[str, Any]:
+        if value is None:
+            value = {}
+        if not isinstance(value, dict):
+            raise self.fail(section, f"must be a mapping, got {type(value).__name__}")
+        allowed = KEYS[section if keys is None else keys]
+        for key in value:
+            if key not in allowed:
+                full = f"{section}.{key}" if section else str(key)
+                prefix = f"{section}." if section else ""
+                hint = did_you_mean(str(key), allowed).replace("`", f"`{prefix}", 1)
+                raise ConfigError(f"{self.source}: unknown key `{full}`{hint}")
+        return value
+
+    def string(self, m: dict, key: str, *, required: bool = False, default: str = "",
+               section: str = "") -> str:
+        full = f"{section}.{key}" if section else key
+        if key not in m:
+            if required:
+                raise self.fail(full, "is required")
+            return default
+        if not isinstance(m[key], str) or (required and not m[key].strip()):
+            raise self.fail(full, f"must be a non-empty string, got {m[key]!r}")
+        return m[key]
+
+    def integer(self, m: dict, key: str, default: int, *, section: str, minimum: int) -> int:
+        value = m.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+            raise self.fail(f"{section}.{key}", f"must be an integer >= {minimum}, got {value!r}")
+        return value
+
+    def number(self, value: Any, key: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.fail(key, f"must be a finite number, got {value!r}")
+        return value
+
+
+def _parse_suite(c: _Checker, data: Any) -> SuiteSpec:
+    m = c.mapping(data, "suite")
+    envs = m.get("envs", "all")
+    if envs == "all":
+        envs = SUITE
+    if not isinstance(envs, list | tuple) or not envs:
+        raise c.fail("suite.envs", f"must be `all` or a non-empty list of names, got {envs!r}")
+    for env in envs:
+        try:
+            parse_name(env)
+        except ValueError as exc:
+            raise c.fail("suite.envs", str(exc)) from None
+    defaults = SuiteSpec()
+    return SuiteSpec(envs=tuple(envs),
+                     draws=c.integer(m, "draws", defaults.draws, section="suite", minimum=1),
+                     iterations=c.integer(m, "iterations", defaults.iterations, section="suite",
+                                          minimum=1),
+                     seed=c.integer(m, "seed", defaults.seed, section="suite", minimum=0))
+
+
+def _parse_fixed(c: _Checker, data: Any) -> Params:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise c.fail("fixed", f"must be a mapping, got {type(data).__name__}")
+    values = dict(data)
+    if "iterations" in values:
+        raise c.fail("fixed.iterations", "is set by `suite.iterations`, not here")
+    try:
+        return Params.from_mapping({"base": "paper-final", **values}, source="fixed")
+    except ValueError as exc:
+        raise c.fail("fixed", str(exc).removeprefix("fixed: ")) from None
+
+
+def _parse_search(c: _Checker, data: Any, fixed: Params) -> tuple[ParamSpec, ...]:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise c.fail("search", f"must be a mapping of parameter names, got {type(data).__name__}")
+    out: list[ParamSpec] = []
+    for name, entry in data.items():
+        key = f"search.{name}"
+        if name == "iterations":
+            raise c.fail(key, "is set by `suite.iterations`, not searched")
+        if name not in TUNABLE:
+            raise c.fail(key, f"unknown parameter{did_you_mean(str(name), TUNABLE)}")
+        m = c.mapping(entry, key, keys="search.*")
+        kind = m.get("type")
+        if kind not in ("float", "int", "categorical"):
+            raise c.fail(f"{key}.type", f"must be float, int or categorical, got {kind!r}")
+        out.append(_param_spec(c, key, name, kind, m, [p.name for p in out], list(data)))
+    return tuple(out)
+
+
+def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: list[str],
+                searched: list[str]) -> ParamSpec:
+    int_field = name in ("attentional_limit", "stm_capacity", "ltm_capacity")
+    if kind == "categorical":
+        for extra in ("low", "high", "log", "step", "above", "max"):
+            if extra in m:
+                raise c.fail(f"{key}.{extra}", "does not apply to a categorical parameter")
+        choices = m.get("choices")
+        if not isinstance(choices, list) or not choices:
+            raise c.fail(f"{key}.choices", f"must be a non-empty list, got {choices!r}")
+        return ParamSpec(name=name, type=kind, choices=tuple(choices))
+    if "choices" in m:
+        raise c.fail(f"{key}.choices", f"applies only to categorical parameters, not {kind}")
+    if kind == "float" and int_field:
+        raise c.fail(f"{key}.type", f"`{name}` is an integer parameter: use int or categorical")
+    if kind == "int" and not int_field:
+        raise c.fail(f"{key}.type", f"`{name}` is a real parameter: use float")
+    for bound in ("low", "high"):
+        if bound not in m:
+            raise c.fail(f"{key}.{bound}", "is required")
+        c.number(m[bound], f"{key}.{bound}")
+        if kind == "int" and not isinstance(m[bound], int):
+            raise c.fail(f"{key}.{bound}", f"must be an integer for an int parameter, got {m[bound]!r}")
+    low, high = m["low"], m["high"]
+    if low >= high:
+        raise c.fail(key, f"`low < high` must hold, but got (low={low}, high={high})")
+    log = m.get("log", False)
+    if not isinstance(log, bool):
+        raise c.fail(f"{key}.log", f"must be true or false, got {log!r}")
+    if log and low <= 0:
+        raise c.fail(f"{key}.low", f"a log range needs low > 0, but got low={low}")
+    step = m.get("step")
+    if step is not None:
+        c.number(step, f"{key}.step")
+        if step <= 0 or log:
+            raise c.fail(f"{key}.step", "must be > 0 and cannot be combined with `log`")
+    above = m.get("above")
+    if above is not None:
+        if above not in TUNABLE:
+            raise c.fail(f"{key}.above", f"unknown parameter {above!r}{did_you_mean(str(above), TUNABLE)}")
+        if above in searched and above not in earlier:
+            raise c.fail(f"{key}.above", f"`{above}` is searched: declare it before `{name}`")
+        if low <= 0:
+            raise c.fail(f"{key}.low", f"a gap above `{above}` needs low > 0, but got low={low}")
+    cap = m.get("max")
+    if cap is not None:
+        c.number(cap, f"{key}.max")
+        if above is None:
+            raise c.fail(f"{key}.max", "applies only with `above` (otherwise use `high`)")
+    return ParamSpec(name=name, type=kind, low=low, high=high, log=log, step=step, above=above,
+                     max=cap)
+
+
+def _parse_objectives(c: _Checker, data: Any) -> tuple[ObjectiveSpec, ...]:
+    if data is None:
+        data = [{"metric": "MH", "direction": "maximize"}, {"metric": "MWG", "direction": "minimize"}]
+    if not isinstance(data, list) or not data:
+        raise c.fail("objectives", "must be a non-empty list of {metric, direction}")
+    out = []
+    for n, entry in enumerate(data):
+        key = f"objectives[{n}]"
+        m = c.mapping(entry, key, keys="objectives[]")
+        metric, direction = m.get("metric"), m.get("direction")
+        if metric not in AGGREGATES:
+            raise c.fail(f"{key}.metric", f"unknown metric {metric!r}"
+                         f"{did_you_mean(str(metric), AGGREGATES)}; choose from {', '.join(AGGREGATES)}")
+        if direction not in ("maximize", "minimize"):
+            raise c.fail(f"{key}.direction", f"must be maximize or minimize, got {direction!r}")
+        out.append(ObjectiveSpec(metric, direction))
+    if len({o.metric for o in out}) != len(out):
+        raise c.fail("objectives", "lists a metric twice")
+    return tuple(out)
+
+
+def _parse_constraints(c: _Checker, data: Any) -> dict[str, float]:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise c.fail("constraints", f"must be a mapping of metric to maximum, got {data!r}")
+    out = {}
+    for metric, limit in data.items():
+        if metric not in AGGREGATES:
+            raise c.fail(f"constraints.{metric}", f"unknown metric{did_you_mean(str(metric), AGGREGATES)}; "
+                         f"choose from {', '.join(AGGREGATES)}")
+        out[metric] = float(c.number(limit, f"constraints.{metric}"))
+    return out
+
+
+def _parse_sampler(c: _Checker, data: Any) -> SamplerSpec:
+    m = c.mapping(data, "sampler")
+    name = m.get("name", "tpe")
+    if name not in SAMPLERS:
+        raise c.fail("sampler.name", f"unknown sampler {name!r}{did_you_mean(str(name), SAMPLERS)}; "
+                     f"choose from {', '.join(SAMPLERS)}")
+    options = m.get("options", {}) or {}
+    if not isinstance(options, dict):
+        raise c.fail("sampler.options", f"must be a mapping of sampler arguments, got {options!r}")
+    return SamplerSpec(name=name, seed=c.integer(m, "seed", 0, section="sampler", minimum=0),
+                       options=dict(options))
+
+
+def _parse_baselines(c: _Checker, data: Any) -> tuple[str, ...]:
+    if data is None:
+        data = []
+    if not isinstance(data, list) or not all(isinstance(b, str) for b in data):
+        raise c.fail("baselines", f"must be a list of preset names or parameter files, got {data!r}")
+    for n, name in enumerate(data):
+        if name not in Params.PRESETS and not Path(name).is_file():
+            raise c.fail(f"baselines[{n}]", f"unknown preset or missing file {name!r}"
+                         f"{did_you_mean(name, Params.PRESETS)}")
+    return tuple(data)
+
+
+def _parse_selection(c: _Checker, data: Any, objectives: tuple[ObjectiveSpec, ...]) -> SelectionSpec:
+    m = c.mapping(data, "selection")
+    rule = m.get("rule", "mh-margin")
+    if rule not in SELECTION_RULES:
+        raise c.fail("selection.rule", f"unknown rule {rule!r}{did_you_mean(str(rule), SELECTION_RULES)}; "
+                     f"choose from {', '.join(SELECTION_RULES)}")
+    margin = float(c.number(m.get("margin", 0.05), "selection.margin"))
+    if margin < 0:
+        raise c.fail("selection.margin", f"must be >= 0, got {margin}")
+    return SelectionSpec(rule=rule, margin=margin)
+
+
+def _check_corners(c: _Checker, spec: StudySpec) -> None:
+    """Every suggestion must give valid Params: try the all-low and all-high corners."""
+    for corner in ("low", "high"):
+        values = {}
+        for p in spec.search:
+            if p.type == "categorical":
+                values[p.optuna_name] = p.choices[0 if corner == "low" else -1]
+            else:
+                values[p.optuna_name] = getattr(p, corner)
+        try:
+            spec.params_from(values)
+        except (ValueError, TypeError) as exc:
+            raise c.fail("search", f"at the {corner} end of every range the parameters are invalid: "
+                         f"{exc}") from None

@@ -1,0 +1,124 @@
+"""Where studies live: an embedded journal file by default, or any Optuna RDB URL."""
+
+from __future__ import annotations
+
+import os
+import socket
+import time
+from pathlib import Path
+
+import optuna
+from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
+from optuna.storages.journal import JournalFileBackend
+from optuna.trial import TrialState
+
+DEFAULT_STORAGE = "runs/gw-tune.journal"
+"""Embedded default: an Optuna journal file (no server; file-locked for several processes)."""
+HEARTBEAT_INTERVAL = 5  # seconds, RDB storages only
+GRACE_PERIOD = 20
+MAX_RETRIES = 3
+_RDB_PREFIXES = ("sqlite:", "postgresql", "mysql", "oracle", "mssql")
+
+
+def is_rdb(url: str) -> bool:
+    return url.startswith(_RDB_PREFIXES)
+
+
+def open_storage(url: str | None) -> optuna.storages.BaseStorage:
+    """A storage for `url`: an RDB URL (heartbeat and retry on), else a journal file path."""
+    url = url or DEFAULT_STORAGE
+    if is_rdb(url):
+        return _rdb(url)
+    if "://" in url:
+        raise ValueError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
+                         f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal file path")
+    path = Path(url)
+    if path.is_dir():
+        raise ValueError(f"--storage {url!r}: is a directory; give a journal file path")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return JournalStorage(JournalFileBackend(str(path)))
+
+
+def _rdb(url: str) -> RDBStorage:
+    """RDBStorage with heartbeats; retries the first-time schema creation that races between hosts."""
+    kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
+    for attempt in range(5):
+        try:
+            return RDBStorage(url, engine_kwargs=kwargs, heartbeat_interval=HEARTBEAT_INTERVAL,
+                              grace_period=GRACE_PERIOD,
+                              heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
+                                  max_retry=MAX_RETRIES))
+        except Exception:  # noqa: BLE001 — concurrent CREATE TABLE; the next attempt sees the tables
+            if attempt == 4:
+                raise
+            time.sleep(0.5 * (attempt + 1))
+    raise AssertionError("unreachable")
+
+
+def describe(url: str | None) -> str:
+    """Where the study lives, for humans."""
+    url = url or DEFAULT_STORAGE
+    if is_rdb(url):
+        return url
+    return f"journal file {Path(url).resolve()}"
+
+
+# ----------------------------------------------------------------------------- worker liveness
+
+def worker_id() -> str:
+    """host:pid:start-time of this process (start time guards against reused pids)."""
+    return f"{socket.gethostname()}:{os.getpid()}:{_start_time(os.getpid())}"
+
+
+def _start_time(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return "?"
+
+
+def _alive(worker: str) -> bool:
+    host, pid_text, started = worker.rsplit(":", 2)
+    if host != socket.gethostname():
+        return True  # another host's worker: its RDB heartbeat decides
+    pid = int(pid_text)
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return started == "?" or _start_time(pid) == started
+
+
+def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[int]:
+    """Fail RUNNING trials whose worker process on this host is gone, and enqueue them again.
+
+    The journal storage has no heartbeat, so this is its equivalent; on RDB storages it acts at
+    once where the heartbeat would wait for its grace period. A RUNNING trial that never recorded
+    its worker counts as dead once it is `orphan_age` seconds old.
+    """
+    reaped = []
+    now = time.time()
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        worker = trial.user_attrs.get("worker")
+        if worker is not None:
+            dead = not _alive(worker)
+        else:
+            started = trial.datetime_start.timestamp() if trial.datetime_start else now
+            dead = now - started > orphan_age
+        if not dead:
+            continue
+        try:
+            study._storage.set_trial_user_attr(  # noqa: SLF001 — no public API for a running trial
+                trial._trial_id, "fail_reason", f"worker {worker or '?'} died while running the trial")
+            study.tell(trial.number, state=TrialState.FAIL)
+        except (RuntimeError, ValueError):
+            continue  # finished meanwhile
+        retries = int(trial.user_attrs.get("retries", 0))
+        if retries < MAX_RETRIES:
+            attrs = {k: v for k, v in trial.user_attrs.items() if k in ("baseline",)}
+            study.enqueue_trial(trial.params, user_attrs={**attrs, "retries": retries + 1,
+                                                          "retry_of": trial.number})
+        reaped.append(trial.number)
+    return reaped
