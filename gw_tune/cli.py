@@ -190,7 +190,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     try:
         study = load(_storage(args), args.study)
     except StudyNotFound as exc:
-        raise RuntimeError(str(exc)) from None
+        raise RuntimeError(exc.args[0]) from None
     info = summary(study)
     if args.format != "table":
         _emit(args, info)
@@ -317,7 +317,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 — the one place that turns failures into exit 1
         if debug:
             raise
-        print(f"Error: {type(exc).__name__}: {' '.join(str(exc).split())}", file=sys.stderr)
+        kind = "" if isinstance(exc, (RuntimeError, LookupError, OSError)) else f"{type(exc).__name__}: "
+        print(f"Error: {kind}{' '.join(str(exc).split())}", file=sys.stderr)
         return 1
 
 

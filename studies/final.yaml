@@ -2,11 +2,12 @@
 # The agent's mind is tuned over MODEL.md §8's ranges; the world (h0, tau_d, fatigue) stays fixed.
 name: final
 description: >-
-  Maximise mean happiness and minimise mean weighted goodness over the nine environments,
-  with no deaths allowed, tuning the agent's eleven mind parameters.
+  Maximise mean happiness and minimise mean weighted goodness over the nine environments
+  (20 draws, T = 500) with at most 5 of the 180 runs dying, tuning the agent's eleven mind
+  parameters.
 suite:
   envs: all
-  draws: 20
+  draws: 20          # 180 runs per trial; the noise this leaves is measured at the end of this file
   iterations: 500
   seed: 2020
 fixed:
@@ -27,7 +28,7 @@ objectives:
   - {metric: MH, direction: maximize}
   - {metric: MWG, direction: minimize}
 constraints:
-  deaths: 8
+  deaths: 5          # of 180 runs; see the end of this file for why not 0
 sampler:
   name: tpe
   seed: 0
@@ -35,3 +36,13 @@ baselines: [paper-final, initial]
 selection:
   rule: mh-margin
   margin: 0.05
+
+# Measured noise at this setting (python benchmarks/objective_noise.py --study final --blocks 10):
+# paper-final on 10 disjoint blocks of 20 draws gives MH 9.528 ± 0.069, MWG 1.765 ± 0.077 and
+# 9.0 ± 2.9 deaths (mean ± standard deviation between blocks). Every trial sees the same 20 draws,
+# so differences between trials are less noisy than that; `gw-tune validate` checks the pick on
+# fresh draws.
+# Why deaths <= 5 and not 0: an early death is mostly decided by the start cell before anything
+# is learned. Over 150 random points of this search space (10 draws) the fewest deaths was 4 of
+# 90 runs, so `deaths: 0` would leave no feasible trial; 5 of 180 (2.8 %) is well below the
+# paper-final set's 9 on these draws and is reached within the first 200 trials.

@@ -12,7 +12,7 @@ from optuna.trial import TrialState
 class Progress:
     """Prints at most one line per `every` seconds (and always the last one, via `finish`)."""
 
-    def __init__(self, total: int, *, every: float = 2.0, stream=sys.stderr) -> None:
+    def __init__(self, total: int, *, every: float = 2.0, stream=None) -> None:
         self.total, self.every, self.stream = total, every, stream
         self.last_print = 0.0
         self.last_line = ""
@@ -24,7 +24,7 @@ class Progress:
         self.last_print = now
         line = self.line(study, now - start, before)
         if line != self.last_line:
-            print(line, file=self.stream, flush=True)
+            print(line, file=self.stream or sys.stderr, flush=True)
             self.last_line = line
 
     def line(self, study: optuna.Study, elapsed: float, before: int) -> str:

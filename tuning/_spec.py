@@ -102,18 +102,21 @@ class StudySpec:
     path: str = ""
 
     def meaning(self) -> dict[str, Any]:
-        """What the fingerprint covers: what a trial's values depend on and how they are judged."""
-        return {
+        """What the fingerprint covers: what a trial's values depend on and how they are judged.
+
+        Plain JSON types (lists, not tuples), so it compares equal to its stored copy.
+        """
+        return json.loads(json.dumps({
             "suite": dataclasses.asdict(self.suite),
             "fixed": self.fixed.to_dict(),
-            "search": [dataclasses.asdict(p) for p in self.search],
+            "search": [dataclasses.asdict(p) for p in sorted(self.search, key=lambda p: p.name)],
             "objectives": [dataclasses.asdict(o) for o in self.objectives],
             "constraints": dict(sorted(self.constraints.items())),
-        }
+        }))
 
     @property
     def fingerprint(self) -> str:
-        text = json.dumps(self.meaning(), sort_keys=True, default=list)
+        text = json.dumps(self.meaning(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def params_from(self, values: dict[str, Any]) -> Params:

@@ -12,6 +12,8 @@ from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrial
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
+from tuning._spec import ConfigError
+
 DEFAULT_STORAGE = "runs/gw-tune.journal"
 """Embedded default: an Optuna journal file (no server; file-locked for several processes)."""
 HEARTBEAT_INTERVAL = 5  # seconds, RDB storages only
@@ -30,11 +32,11 @@ def open_storage(url: str | None) -> optuna.storages.BaseStorage:
     if is_rdb(url):
         return _rdb(url)
     if "://" in url:
-        raise ValueError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
+        raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal file path")
     path = Path(url)
     if path.is_dir():
-        raise ValueError(f"--storage {url!r}: is a directory; give a journal file path")
+        raise ConfigError(f"--storage {url!r}: is a directory; give a journal file path")
     path.parent.mkdir(parents=True, exist_ok=True)
     return JournalStorage(JournalFileBackend(str(path)))
 

@@ -1,0 +1,87 @@
+"""Fixtures for the tuning tests: small study files, temporary storages, the CLI in-process."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import optuna
+import pytest
+import yaml
+
+from gw_tune.cli import main
+
+PG_URL = os.environ.get("GW_TUNE_TEST_PG", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
+
+TINY = {
+    "name": "tiny",
+    "description": "two small environments, short runs",
+    "suite": {"envs": ["ES20M5", "ES20M20"], "draws": 2, "iterations": 40, "seed": 3},
+    "fixed": {"base": "paper-final"},
+    "search": {
+        "tau_c": {"type": "float", "low": 2.5, "high": 4.0},
+        "tau_r": {"type": "float", "above": "tau_c", "low": 0.25, "high": 2.5},
+        "attentional_limit": {"type": "int", "low": 1, "high": 5},
+        "lambda_h": {"type": "float", "low": 0.01, "high": 2.5, "log": True},
+    },
+    "objectives": [{"metric": "MH", "direction": "maximize"},
+                   {"metric": "MWG", "direction": "minimize"}],
+    "constraints": {"deaths": 0},
+    "sampler": {"name": "tpe", "seed": 3, "options": {"n_startup_trials": 3}},
+    "baselines": ["paper-final", "initial"],
+}
+
+
+@pytest.fixture
+def write_study(tmp_path: Path):
+    """write_study(**changes) → path of a YAML study file (TINY with top-level keys replaced)."""
+
+    def write(name: str | None = None, **changes) -> Path:
+        data = {**TINY, **changes, "name": name or f"tiny-{uuid.uuid4().hex[:8]}"}
+        path = tmp_path / f"{data['name']}.yaml"
+        path.write_text(yaml.safe_dump(data, sort_keys=False))
+        return path
+
+    return write
+
+
+@pytest.fixture
+def journal(tmp_path: Path) -> str:
+    return str(tmp_path / "studies.journal")
+
+
+@pytest.fixture
+def cli(capsys):
+    """cli(*args) → (exit code, stdout, stderr) of gw-tune run in this process."""
+
+    def run(*args: str) -> tuple[int, str, str]:
+        code = main([str(a) for a in args])
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run
+
+
+def gw_tune_subprocess(*args: str, cwd: Path, **kwargs) -> subprocess.Popen:
+    """gw-tune in its own process (for kill and multi-process tests)."""
+    return subprocess.Popen([sys.executable, "-m", "gw_tune.cli", *map(str, args)], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+@pytest.fixture
+def pg_url():
+    """The PostgreSQL test database; studies made by the test are deleted afterwards."""
+    try:
+        storage = optuna.storages.RDBStorage(PG_URL)
+    except Exception as exc:  # noqa: BLE001
+        pytest.fail(f"PostgreSQL at {PG_URL} is required for this test: {exc}")
+    before = {s.study_name for s in storage.get_all_studies()}
+    yield PG_URL
+    for s in storage.get_all_studies():
+        if s.study_name not in before:
+            optuna.delete_study(study_name=s.study_name, storage=storage)
+    storage.remove_session()
+    storage.engine.dispose()

@@ -1,0 +1,127 @@
+"""The tuning commands: exit codes, one-line errors, the fingerprint refusal, listings."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from .conftest import TINY
+
+
+def one_line_error(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.startswith("Error:")]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+def test_changed_study_file_is_refused(write_study, journal, cli):
+    path = write_study()
+    r = cli("--study", path, "--trials", 3, "--storage", journal)
+    assert r[0] == 0, r[2]
+    data = yaml.safe_load(path.read_text())
+    data["suite"]["draws"] = 3
+    path.write_text(yaml.safe_dump(data))
+    code, out, err = cli("--study", path, "--trials", 5, "--storage", journal)
+    assert code == 2
+    line = one_line_error(err)
+    assert "different study file" in line and "changed: suite" in line and str(path) in line
+    code, out, _ = cli("studies", "--storage", journal, "--format", "json")
+    assert json.loads(out)[0]["complete"] == 3  # nothing was added or lost
+
+
+def test_description_change_is_not_a_new_study(write_study, journal, cli):
+    path = write_study()
+    r = cli("--study", path, "--trials", 2, "--storage", journal)
+    assert r[0] == 0, r
+    data = yaml.safe_load(path.read_text())
+    data["description"] = "new words"
+    path.write_text(yaml.safe_dump(data))
+    r = cli("--study", path, "--trials", 3, "--storage", journal)
+    assert r[0] == 0, r[2]
+
+
+@pytest.mark.parametrize("args, code, message", [
+    (["--study", "finl"], 2, "unknown study 'finl' (did you mean `final`?)"),
+    (["--study", "smoke", "--trials", "0"], 2, "--trials and --workers must be >= 1"),
+    (["--study", "smoke", "--trials", "x"], 2, "argument --trials: invalid int value: 'x'"),
+    (["--study", "smoke", "--storage", "redis://localhost"], 2, "not a supported URL"),
+    (["frobnicate"], 2, "invalid choice: 'frobnicate'"),
+    ([], 2, "give a study"),
+    (["simulate", "--params", "paper-finall"], 2, "unknown preset 'paper-finall' (did you mean `paper-final`?)"),
+    (["simulate", "--envs", "ES20M5,ES2OM5"], 2, "unknown environment 'ES2OM5'"),
+    (["simulate", "--params", "missing.yaml"], 2, "missing.yaml: cannot read"),
+])
+def test_usage_errors(args, code, message, cli, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = cli(*args)
+    assert rc == code
+    assert message in one_line_error(err)
+
+
+def test_gp_without_torch_is_a_config_error(write_study, journal, cli):
+    pytest.importorskip("optuna")
+    try:
+        import torch  # noqa: F401
+        pytest.skip("torch is installed here: GP is available")
+    except ImportError:
+        pass
+    path = write_study(sampler={"name": "gp", "seed": 0})
+    rc, _, err = cli("--study", path, "--storage", journal)
+    assert rc == 2 and "gp needs PyTorch" in one_line_error(err)
+
+
+def test_bad_sampler_option(write_study, journal, cli):
+    path = write_study(sampler={"name": "tpe", "options": {"n_startup": 3}})
+    rc, _, err = cli("--study", path, "--storage", journal)
+    assert rc == 2 and "sampler.options" in one_line_error(err) and "n_startup" in err
+
+
+def test_show_unknown_study_is_a_runtime_error(write_study, journal, cli):
+    cli("--study", write_study(name="alpha"), "--trials", 1, "--storage", journal)
+    rc, _, err = cli("show", "--study", "alpa", "--storage", journal)
+    assert rc == 1 and "no study named `alpa` in this storage (did you mean `alpha`?)" in one_line_error(err)
+
+
+def test_debug_shows_traceback(cli, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(Exception, match="unknown study"):
+        cli("--study", "finl", "--debug")
+
+
+@pytest.mark.parametrize("fmt", ["table", "json", "yaml"])
+def test_studies_and_show_formats(fmt, write_study, journal, cli):
+    path = write_study(name="listed")
+    assert cli("--study", path, "--trials", 3, "--storage", journal, "-q")[0] == 0
+    rc, out, _ = cli("studies", "--storage", journal, "--format", fmt)
+    assert rc == 0
+    if fmt == "table":
+        assert "listed" in out and "feasible" in out
+    else:
+        rows = json.loads(out) if fmt == "json" else yaml.safe_load(out)
+        assert rows[0]["study"] == "listed" and rows[0]["complete"] == 3
+        assert set(rows[0]) >= {"complete", "failed", "running", "feasible", "fingerprint"}
+    rc, out, _ = cli("show", "--study", "listed", "--storage", journal, "--format", fmt)
+    assert rc == 0
+    if fmt == "table":
+        assert "fingerprint" in out and "feasible Pareto set" in out
+    else:
+        info = json.loads(out) if fmt == "json" else yaml.safe_load(out)
+        assert info["counts"]["complete"] == 3
+        assert info["provenance"]["packages"]["optuna"]
+        assert info["provenance"]["command"].startswith("gw-tune")
+        (session,) = info["sessions"].values()
+        assert len(session["worker_seeds"]) == 1
+        assert [row["trial"] for row in info["pareto"]] == sorted(row["trial"] for row in info["pareto"])
+
+
+def test_quiet_silences_progress(write_study, journal, cli):
+    rc, out, err = cli("--study", write_study(), "--trials", 2, "--storage", journal, "-q")
+    assert rc == 0 and err == "" and "2 complete" in out
+
+
+def test_progress_on_stderr(write_study, journal, cli):
+    rc, out, err = cli("--study", write_study(), "--trials", 3, "--storage", journal)
+    assert rc == 0 and "3/3 complete" in err and "trials/s" in err and "ETA" in err
+    assert "journal file" in err and "Error" not in err

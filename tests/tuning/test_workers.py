@@ -1,0 +1,103 @@
+"""Processes: a SIGKILLed worker's study resumes exactly; 3 workers share PostgreSQL or the journal."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from collections import Counter
+
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from tuning import load_study
+
+from .conftest import gw_tune_subprocess
+
+SLOWER = {"envs": ["ES100M100", "ES200M20"], "draws": 2, "iterations": 300, "seed": 5}
+
+
+def trials_of(url: str, name: str) -> list[optuna.trial.FrozenTrial]:
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url)) \
+        if not url.startswith("postgresql") else optuna.storages.RDBStorage(url)
+    try:
+        return optuna.load_study(study_name=name, storage=storage).get_trials()
+    except KeyError:
+        return []
+
+
+def kill_while_running(args, cwd, url, name, min_complete=3, timeout=120.0):
+    """Start gw-tune, SIGKILL it once min_complete trials are done and one is RUNNING."""
+    proc = gw_tune_subprocess(*args, cwd=cwd)
+    deadline = time.monotonic() + timeout
+    try:
+        while time.monotonic() < deadline:
+            trials = trials_of(url, name)
+            states = Counter(t.state for t in trials)
+            if states[TrialState.COMPLETE] >= min_complete and states[TrialState.RUNNING]:
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait()
+                return
+            assert proc.poll() is None, f"gw-tune ended early: {proc.communicate()}"
+            time.sleep(0.02)
+        pytest.fail("no RUNNING trial seen in time")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.communicate()
+
+
+def test_sigkill_then_resume(write_study, tmp_path):
+    spec = load_study(str(write_study(suite=SLOWER)))
+    url = str(tmp_path / "kill.journal")
+    args = ["--study", spec.path, "--trials", 12, "--storage", url, "-q"]
+    for _ in range(5):  # the kill must land while a trial runs
+        kill_while_running(args, tmp_path, url, spec.name)
+        if any(t.state == TrialState.RUNNING for t in trials_of(url, spec.name)):
+            break
+    before = {t.number: t.values for t in trials_of(url, spec.name) if t.state == TrialState.COMPLETE}
+    running = [t.number for t in trials_of(url, spec.name) if t.state == TrialState.RUNNING]
+    assert running, "the kill left no RUNNING trial to recover"
+
+    proc = gw_tune_subprocess(*args, cwd=tmp_path)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    trials = trials_of(url, spec.name)
+    states = Counter(t.state for t in trials)
+    assert states[TrialState.COMPLETE] == 12
+    assert states[TrialState.RUNNING] == 0 and states[TrialState.WAITING] == 0
+    after = {t.number: t.values for t in trials if t.state == TrialState.COMPLETE}
+    assert all(after[n] == v for n, v in before.items()), "a completed trial was lost or changed"
+    for number in running:
+        dead = trials[number]
+        assert dead.state == TrialState.FAIL and "died" in dead.user_attrs["fail_reason"]
+        retry = [t for t in trials if t.user_attrs.get("retry_of") == number]
+        assert len(retry) == 1 and retry[0].params == dead.params
+
+
+@pytest.mark.parametrize("where", ["postgresql", "journal-default"])
+def test_three_workers(where, write_study, tmp_path, request):
+    spec = load_study(str(write_study()))
+    args = ["--study", spec.path, "--trials", 15, "--workers", 3, "-q"]
+    if where == "postgresql":
+        url = request.getfixturevalue("pg_url")
+        args += ["--storage", url]
+    else:
+        url = str(tmp_path / "runs" / "gw-tune.journal")  # the embedded default, relative to cwd
+    proc = gw_tune_subprocess(*args, cwd=tmp_path)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    trials = trials_of(url, spec.name)
+    states = Counter(t.state for t in trials)
+    assert 15 <= states[TrialState.COMPLETE] <= 15 + 3 - 1
+    assert states[TrialState.FAIL] == 0 and states[TrialState.RUNNING] == 0
+    baselines = Counter(t.user_attrs.get("baseline") for t in trials if "baseline" in t.user_attrs)
+    assert baselines == {"paper-final": 1, "initial": 1}
+    workers = {t.user_attrs["worker"] for t in trials}
+    assert len(workers) == 3, "every worker process ran trials"
+    sessions = [v for k, v in optuna.load_study(study_name=spec.name, storage=url if where ==
+                "postgresql" else optuna.storages.JournalStorage(
+                    optuna.storages.journal.JournalFileBackend(url))).user_attrs.items()
+                if k.startswith("session:")]
+    assert len(sessions) == 1 and len(sessions[0]["worker_seeds"]) == 3
