@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import numbers
 import re
 
 import numpy as np
@@ -80,20 +81,28 @@ def build_grid(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray, n
     return grid, pref_ids
 
 
-@functools.lru_cache(maxsize=256)  # ~28 draws of the suite (~100 MB each)
 def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
     """The environment `name` ("ES100M5", …) of draw `draw` of the suite seeded `seed`.
 
     Cached: the same arguments return the same (read-only) object within a process.
     """
-    side, magnitudes = parse_name(name)
+    parse_name(name)
     for label, value in (("seed", seed), ("draw", draw)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
             raise ValueError(f"`{label}` must be a non-negative integer, got {value!r}")
-    env_seed, agent_seed = derive_seeds(int(seed), int(draw), side, magnitudes)
+    return _cached(name, int(seed), int(draw))
+
+
+def build_environment(name: str, seed: int, draw: int) -> Environment:
+    """Build (uncached) the environment of MODEL.md §1 for (seed, draw, N, m)."""
+    side, magnitudes = parse_name(name)
+    env_seed, agent_seed = derive_seeds(seed, draw, side, magnitudes)
     grid, pref_ids = build_grid(env_seed, side, magnitudes)
     satisfaction = np.ascontiguousarray(preference_values(grid, pref_ids))
     for array in (grid, pref_ids, satisfaction):
         array.setflags(write=False)
     return Environment(name=name, grid=grid, pref_ids=pref_ids, satisfaction=satisfaction,
-                       seed=int(seed), draw=int(draw), env_seed=env_seed, agent_seed=agent_seed)
+                       seed=seed, draw=draw, env_seed=env_seed, agent_seed=agent_seed)
+
+
+_cached = functools.lru_cache(maxsize=256)(build_environment)  # ~28 draws (~100 MB each)

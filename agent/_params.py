@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -152,11 +153,14 @@ def _validate(p: Params) -> None:
     """Raise ValueError naming the field, the rule and the value for the first broken rule."""
     for f in dataclasses.fields(p):
         value = getattr(p, f.name)
+        if isinstance(value, bool):
+            raise ValueError(f"`{f.name}` must be a number, got {value!r}")
         if f.name in _INT_FIELDS:
-            if isinstance(value, bool) or not isinstance(value, int):
+            if not isinstance(value, numbers.Integral):
                 raise ValueError(f"`{f.name}` must be an integer, got {value!r}")
+            object.__setattr__(p, f.name, int(value))  # numpy integers become plain ints
         else:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            if not isinstance(value, numbers.Real):
                 raise ValueError(f"`{f.name}` must be a number, got {value!r}")
             if not math.isfinite(value):
                 raise ValueError(f"`{f.name}` must be finite, got {value!r}")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import pandas as pd
@@ -21,7 +22,7 @@ def run_suite(params: Params, *, iterations: int, draws: int, seed: int = 0,
     every call with the same seeds sees the same grids and agents (common random numbers).
     Draws are first_draw … first_draw + draws − 1.
     """
-    if isinstance(draws, bool) or not isinstance(draws, int) or draws < 1:
+    if isinstance(draws, bool) or not isinstance(draws, numbers.Integral) or draws < 1:
         raise ValueError(f"`draws` must be an integer >= 1, got {draws!r}")
     rows = []
     for draw in range(first_draw, first_draw + draws):

@@ -3,7 +3,7 @@
 name: final
 description: >-
   Maximise mean happiness and minimise mean weighted goodness over the nine environments
-  (20 draws, T = 500) with at most 5 of the 180 runs dying, tuning the agent's eleven mind
+  (20 draws, T = 500) with fewer of the 180 runs dying than under the paper's final set, tuning the agent's eleven mind
   parameters.
 suite:
   envs: all
@@ -28,7 +28,7 @@ objectives:
   - {metric: MH, direction: maximize}
   - {metric: MWG, direction: minimize}
 constraints:
-  deaths: 5          # of 180 runs; see the end of this file for why not 0
+  deaths: 8          # of 180 runs (paper-final: 9); see the end of this file for why not 0
 sampler:
   name: tpe
   seed: 0
@@ -42,7 +42,8 @@ selection:
 # 9.0 ± 2.9 deaths (mean ± standard deviation between blocks). Every trial sees the same 20 draws,
 # so differences between trials are less noisy than that; `gw-tune validate` checks the pick on
 # fresh draws.
-# Why deaths <= 5 and not 0: an early death is mostly decided by the start cell before anything
+# Why deaths <= 8 and not 0: an early death is mostly decided by the start cell before anything
 # is learned. Over 150 random points of this search space (10 draws) the fewest deaths was 4 of
-# 90 runs, so `deaths: 0` would leave no feasible trial; 5 of 180 (2.8 %) is well below the
-# paper-final set's 9 on these draws and is reached within the first 200 trials.
+# 90 runs, so `deaths: 0` would leave no feasible trial. 8 of 180 (4.4 %) asks for fewer deaths
+# than the paper's final set has on these draws (9); about half of 200 TPE trials meet it, while
+# `deaths: 5` left only 5 feasible trials of 200.
