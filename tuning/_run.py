@@ -19,7 +19,7 @@ from agent import Params, make_environment
 from agent._kernel import warm_up
 from tuning._objective import ATTR_BASELINE, ATTR_FAIL, make_objective
 from tuning._provenance import provenance
-from tuning._spec import ConfigError, SamplerSpec, StudySpec
+from tuning._spec import ConfigError, SamplerSpec, StudySpec, parse_study
 from tuning._storage import open_storage, reap_dead_trials, worker_id
 
 ATTR_FINGERPRINT = "fingerprint"
@@ -90,11 +90,7 @@ def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optu
         created = False
     if created:
         study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)
-        study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "name": spec.name,
-                                        "description": spec.description,
-                                        "sampler": dataclasses.asdict(spec.sampler),
-                                        "baselines": list(spec.baselines),
-                                        "selection": dataclasses.asdict(spec.selection),
+        study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(),
                                         "file": spec.path})
         study.set_user_attr(ATTR_PROVENANCE, provenance())
         study.set_metric_names([o.metric for o in spec.objectives])
@@ -107,6 +103,16 @@ def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optu
                                 skip_if_exists=True)
         study.set_user_attr("baselines_enqueued", True)
     return study
+
+
+def stored_spec(study: optuna.Study) -> StudySpec:
+    """The study's own definition, as stored when it was created (the YAML file may have moved on)."""
+    stored = study.user_attrs.get(ATTR_SPEC)
+    if not stored or "definition" not in stored:
+        raise ConfigError(f"study `{study.study_name}` was not made by gw-tune (no stored definition)")
+    definition = dict(stored["definition"])
+    definition["baselines"] = [b for b in definition.get("baselines", []) if b in Params.PRESETS]
+    return parse_study(definition, source=f"study `{study.study_name}` (stored definition)")
 
 
 def check_fingerprint(spec: StudySpec, study: optuna.Study) -> None:

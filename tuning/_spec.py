@@ -119,6 +119,23 @@ class StudySpec:
         text = json.dumps(self.meaning(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
+    def to_dict(self) -> dict[str, Any]:
+        """The study as a YAML-ready mapping that `parse_study` reads back to an equal spec."""
+        search = {}
+        for p in self.search:
+            entry = {k: v for k, v in dataclasses.asdict(p).items()
+                     if k != "name" and v is not None and not (k == "log" and v is False)}
+            if "choices" in entry:
+                entry["choices"] = list(entry["choices"])
+            search[p.name] = entry
+        return json.loads(json.dumps({
+            "name": self.name, "description": self.description,
+            "suite": {**dataclasses.asdict(self.suite), "envs": list(self.suite.envs)},
+            "fixed": self.fixed.to_dict(), "search": search,
+            "objectives": [dataclasses.asdict(o) for o in self.objectives],
+            "constraints": self.constraints, "sampler": dataclasses.asdict(self.sampler),
+            "baselines": list(self.baselines), "selection": dataclasses.asdict(self.selection)}))
+
     def params_from(self, values: dict[str, Any]) -> Params:
         """The agent's Params for Optuna values keyed by `ParamSpec.optuna_name`."""
         changes: dict[str, Any] = {}
@@ -179,7 +196,7 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
     top = c.mapping(data, "")
     name = c.string(top, "name", required=True)
     suite = _parse_suite(c, top.get("suite", {}))
-    fixed = _parse_fixed(c, top.get("fixed", {})).replace(iterations=suite.iterations)
+    fixed = _parse_fixed(c, top.get("fixed", {}), suite.iterations)
     search = _parse_search(c, top.get("search", {}), fixed)
     objectives = _parse_objectives(c, top.get("objectives"))
     constraints = _parse_constraints(c, top.get("constraints", {}))
@@ -259,18 +276,21 @@ def _parse_suite(c: _Checker, data: Any) -> SuiteSpec:
                      seed=c.integer(m, "seed", defaults.seed, section="suite", minimum=0))
 
 
-def _parse_fixed(c: _Checker, data: Any) -> Params:
+def _parse_fixed(c: _Checker, data: Any, iterations: int) -> Params:
     if data is None:
         data = {}
     if not isinstance(data, dict):
         raise c.fail("fixed", f"must be a mapping, got {type(data).__name__}")
     values = dict(data)
-    if "iterations" in values:
-        raise c.fail("fixed.iterations", "is set by `suite.iterations`, not here")
+    # An exported parameter file carries `iterations`; it must agree with the suite's T.
+    if "iterations" in values and values.pop("iterations") != iterations:
+        raise c.fail("fixed.iterations", f"is {data['iterations']!r} but `suite.iterations` is "
+                     f"{iterations}: drop it (the suite sets T) or make the two agree")
     try:
-        return Params.from_mapping({"base": "paper-final", **values}, source="fixed")
+        params = Params.from_mapping({"base": "paper-final", **values}, source="fixed")
     except ValueError as exc:
         raise c.fail("fixed", str(exc).removeprefix("fixed: ")) from None
+    return params.replace(iterations=iterations)
 
 
 def _parse_search(c: _Checker, data: Any, fixed: Params) -> tuple[ParamSpec, ...]:

@@ -93,7 +93,7 @@ def test_shipped_list():
     ({"sampler__name": "tpee"}, r"`sampler.name`: unknown sampler 'tpee' \(did you mean `tpe`\?\)"),
     ({"baselines": ["paper-finale"]}, r"`baselines\[0\]`: unknown preset .*did you mean `paper-final`"),
     ({"fixed": {"base": "paper-final", "fatigeu": 0.1}}, r"`fixed`: unknown parameter `fatigeu` \(did you mean `fatigue`\?\)"),
-    ({"fixed": {"base": "paper-final", "iterations": 10}}, r"`fixed.iterations`: is set by `suite.iterations`"),
+    ({"fixed": {"base": "paper-final", "iterations": 10}}, r"`fixed.iterations`: is 10 but `suite.iterations` is 40"),
     ({"fixed": {"base": "paper-final", "tau_d": 3.0}}, r"at the low end .*tau_d < tau_c"),
     ({"selection": {"rule": "knee-point"}}, r"`selection.rule`: unknown rule"),
     ({"name": ""}, r"`name`: must be a non-empty string"),
@@ -174,3 +174,10 @@ def test_docs_cover_every_key():
         assert f"| `{key}` |" in text, f"search entry key `{key}` missing from {DOCS.name}"
     for key in KEYS[""]:
         assert f"| `{key}` |" in text, f"top-level key `{key}` missing from {DOCS.name}"
+
+
+@pytest.mark.parametrize("name", ["final", "smoke", "initial", "paper-final"])
+def test_to_dict_round_trips(name):
+    spec = load_study(name)
+    again = parse_study(spec.to_dict(), source="again")
+    assert again.to_dict() == spec.to_dict() and again.fingerprint == spec.fingerprint

@@ -73,7 +73,8 @@ def test_sigkill_then_resume(write_study, tmp_path):
         dead = trials[number]
         assert dead.state == TrialState.FAIL and "died" in dead.user_attrs["fail_reason"]
         retry = [t for t in trials if t.user_attrs.get("retry_of") == number]
-        assert len(retry) == 1 and retry[0].params == dead.params
+        assert len(retry) == 1  # the same parameters again (those it had drawn before the kill)
+        assert dead.params.items() <= retry[0].params.items()
 
 
 @pytest.mark.parametrize("where", ["postgresql", "journal-default"])

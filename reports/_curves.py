@@ -1,0 +1,39 @@
+"""Happiness and weighted goodness over iterations, averaged over the agents alive at each step."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pandas as pd
+
+from agent import Params, make_environment, simulate
+from tuning._spec import StudySpec
+
+
+def record_series(spec: StudySpec, params: Params) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(happiness, WG) series of every run of the study's suite (same seeds as its trials)."""
+    out = []
+    for draw in range(spec.suite.draws):
+        for name in spec.suite.envs:
+            env = make_environment(name, seed=spec.suite.seed, draw=draw)
+            series = simulate(env, params, seed=env.agent_seed, iterations=spec.suite.iterations,
+                              record=True).series
+            out.append((series.happiness, series.wg))
+    return out
+
+
+def alive_average(runs: list[tuple[np.ndarray, np.ndarray]], iterations: int) -> pd.DataFrame:
+    """Per iteration t: agents alive, mean and 25th/75th percentiles of h and WG over them [A21]."""
+    h = np.full((len(runs), iterations), np.nan)
+    wg = np.full_like(h, np.nan)
+    for n, (hs, ws) in enumerate(runs):
+        h[n, :len(hs)], wg[n, :len(ws)] = hs, ws
+    alive = (~np.isnan(h)).sum(axis=0)
+    frame = {"t": np.arange(1, iterations + 1), "alive": alive}
+    with warnings.catch_warnings():  # steps where every agent is dead stay NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for label, data in (("h", h), ("wg", wg)):
+            frame[f"{label}_mean"] = np.nanmean(data, axis=0)
+            frame[f"{label}_q25"], frame[f"{label}_q75"] = np.nanpercentile(data, [25, 75], axis=0)
+    return pd.DataFrame(frame)

@@ -1,0 +1,113 @@
+"""The report's tables, computed from the stored study (nothing here draws or re-runs a trial)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import optuna
+import pandas as pd
+from optuna.trial import FrozenTrial, TrialState
+
+from agent import Params
+from reports._paper import published_table
+from reports._tables import paper_table
+from tuning import evaluate, feasible, runs_frame
+from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL
+from tuning._spec import StudySpec
+
+PAPER_SETS = ("initial", "paper-final")
+
+
+def metric_names(study: optuna.Study) -> list[str]:
+    return study.metric_names or [f"value{i}" for i in range(len(study.directions))]
+
+
+def trials_table(study: optuna.Study) -> pd.DataFrame:
+    """Every trial: number, state, parameters, objective and constraint values, feasible, duration."""
+    rows = []
+    names = metric_names(study)
+    for t in study.get_trials(deepcopy=False):
+        row: dict[str, Any] = {"number": t.number, "state": t.state.name}
+        row.update({f"param:{k}": v for k, v in t.params.items()})
+        row.update({name: (t.values[i] if t.values else None) for i, name in enumerate(names)})
+        row.update({f"constraint:{k}": v for k, v in t.constraints.items()})
+        row["feasible"] = feasible(t)
+        row["duration_s"] = t.duration.total_seconds() if t.duration else None
+        row["objective_s"] = t.user_attrs.get(ATTR_WALL)
+        row["baseline"] = t.user_attrs.get(ATTR_BASELINE)
+        row["fail_reason"] = t.user_attrs.get(ATTR_FAIL)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def pareto_table(study: optuna.Study, chosen: FrozenTrial) -> pd.DataFrame:
+    """The feasible Pareto set (`study.best_trials`), best first objective first, chosen marked."""
+    names = metric_names(study)
+    rows = [{"number": t.number, "chosen": t.number == chosen.number,
+             **{n: t.values[i] for i, n in enumerate(names)},
+             **{f"constraint:{k}": v for k, v in t.constraints.items()},
+             "baseline": t.user_attrs.get(ATTR_BASELINE), **t.params} for t in study.best_trials]
+    table = pd.DataFrame(rows, columns=["number", "chosen", *names] if not rows else None)
+    if rows:
+        maximize = study.directions[0] == optuna.study.StudyDirection.MAXIMIZE
+        table = table.sort_values([names[0], "number"], ascending=[not maximize, True])
+    return table.reset_index(drop=True)
+
+
+def baseline_runs(study: optuna.Study, spec: StudySpec, preset: str) -> pd.DataFrame:
+    """A paper set's runs on the study's draws: its stored baseline trial, else evaluated now.
+
+    Either way it is the preset's values of the searched parameters in the study's world (the
+    `fixed` values) at the study's T — exactly what a baseline trial runs.
+    """
+    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        if t.user_attrs.get(ATTR_BASELINE) == preset:
+            return runs_frame(t)
+    params = spec.params_from(spec.optuna_values(Params.preset(preset)))
+    return evaluate(spec, params)[0]
+
+
+def environment_tables(study: optuna.Study, spec: StudySpec,
+                       chosen: FrozenTrial) -> dict[str, pd.DataFrame]:
+    """Per-environment tables in the paper's layout: chosen, the paper's sets, the paper's numbers."""
+    tables = {"chosen": paper_table(runs_frame(chosen))}
+    for preset in PAPER_SETS:
+        tables[preset] = paper_table(baseline_runs(study, spec, preset))
+    for preset in PAPER_SETS:
+        tables[f"published {preset}"] = published_table(preset)
+    return tables
+
+
+def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
+    """Key facts: fingerprint, provenance, counts by state, sampler, elapsed time."""
+    from tuning import summary
+
+    info = summary(study)
+    prov = info["provenance"] or {}
+    trials = study.get_trials(deepcopy=False)
+    starts = [t.datetime_start for t in trials if t.datetime_start]
+    ends = [t.datetime_complete for t in trials if t.datetime_complete]
+    elapsed = (max(ends) - min(starts)).total_seconds() if starts and ends else None
+    busy = sum(t.duration.total_seconds() for t in trials if t.duration)
+    rows = [
+        ("study", study.study_name), ("description", spec.description),
+        ("fingerprint", info["fingerprint"]),
+        ("objectives", ", ".join(f"{o.metric} ({o.direction})" for o in spec.objectives)),
+        ("constraints", ", ".join(f"{k} <= {v:g}" for k, v in spec.constraints.items()) or "none"),
+        ("suite", f"{len(spec.suite.envs)} environments x {spec.suite.draws} draws, "
+                  f"T = {spec.suite.iterations}, seed {spec.suite.seed}"),
+        ("sampler", f"{spec.sampler.name} (seed {spec.sampler.seed}"
+                    + (f", {spec.sampler.options}" if spec.sampler.options else "") + ")"),
+        ("selection", f"{spec.selection.rule}" + (f" (margin {spec.selection.margin:g})"
+                                                   if spec.selection.rule == "mh-margin" else "")),
+        ("trials", ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v) or "none"),
+        ("elapsed", f"{elapsed:.1f} s from first start to last finish" if elapsed else "-"),
+        ("trial time", f"{busy:.1f} s summed over trials"),
+        ("sessions", str(len(info["sessions"]))),
+        ("created", f"{prov.get('date')} on {prov.get('host')}"),
+        ("gw-tune", f"{prov.get('gw_tune')} (commit {prov.get('git_commit')})"),
+        ("python", str(prov.get("python"))),
+        ("packages", ", ".join(f"{k} {v}" for k, v in (prov.get("packages") or {}).items())),
+        ("command", str(prov.get("command"))),
+    ]
+    return pd.DataFrame(rows, columns=["item", "value"])

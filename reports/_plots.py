@@ -1,0 +1,158 @@
+"""The report's figures. Each function takes computed data and returns a matplotlib Figure.
+
+Figures are built with the object API (no pyplot), so nothing is left open in a global registry.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import optuna
+import pandas as pd
+from matplotlib.figure import Figure
+from optuna.study import StudyDirection
+from optuna.trial import FrozenTrial, TrialState
+
+from agent import Environment
+from reports._hypervolume import hypervolume_history
+from tuning import feasible
+
+WIDTH = 9.0  # inches: legible at page width at 110 dpi
+SET_COLOURS = {"chosen": "#d62728", "initial": "#7f7f7f", "paper-final": "#1f77b4"}
+
+
+def _names(study: optuna.Study) -> list[str]:
+    return study.metric_names or [f"value{i}" for i in range(len(study.directions))]
+
+
+def _arrow(direction: StudyDirection) -> str:
+    return "higher is better" if direction == StudyDirection.MAXIMIZE else "lower is better"
+
+
+def pareto_figure(study: optuna.Study, chosen: FrozenTrial,
+                  baselines: dict[str, FrozenTrial]) -> Figure:
+    """Second objective (x) against the first (y): feasible, infeasible, the front, chosen, paper."""
+    names = _names(study)
+    fig = Figure(figsize=(WIDTH, 5.5), layout="constrained")
+    ax = fig.add_subplot()
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if len(names) < 2:
+        ax.text(0.5, 0.5, "single-objective study: no Pareto front", ha="center", transform=ax.transAxes)
+        return fig
+    for ok, style in ((False, dict(marker="x", color="#bbbbbb", label="infeasible")),
+                      (True, dict(marker="o", color="#6baed6", label="feasible", alpha=0.7))):
+        pts = np.array([t.values[:2] for t in complete if feasible(t) == ok]).reshape(-1, 2)
+        ax.scatter(pts[:, 1], pts[:, 0], s=22, linewidths=1, **style)
+    front = sorted(study.best_trials, key=lambda t: t.values[1])
+    if front:
+        ax.plot([t.values[1] for t in front], [t.values[0] for t in front], "-", color="#08519c",
+                marker="o", markersize=5, label="feasible Pareto front")
+    for name, trial in baselines.items():
+        ax.scatter(trial.values[1], trial.values[0], marker="s", s=90, edgecolor="black",
+                   color=SET_COLOURS.get(name, "#ff7f0e"), zorder=5,
+                   label=f"{name} (trial {trial.number}{'' if feasible(trial) else ', infeasible'})")
+    ax.scatter(chosen.values[1], chosen.values[0], marker="*", s=320, color=SET_COLOURS["chosen"],
+               edgecolor="black", zorder=6, label=f"chosen (trial {chosen.number})")
+    ax.set_xlabel(f"{names[1]} ({_arrow(study.directions[1])})")
+    ax.set_ylabel(f"{names[0]} ({_arrow(study.directions[0])})")
+    ax.set_title(f"Study {study.study_name}: {len(complete)} complete trials")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    return fig
+
+
+def history_figure(study: optuna.Study) -> Figure:
+    """Each objective over trials (best feasible so far as a line), and the hypervolume."""
+    names = _names(study)
+    numbers, volumes = hypervolume_history(study)
+    rows = len(names) + (1 if numbers else 0)
+    fig = Figure(figsize=(WIDTH, 2.6 * rows), layout="constrained")
+    axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    for i, (ax, name, direction) in enumerate(zip(axes, names, study.directions)):
+        ok = [t for t in complete if feasible(t)]
+        bad = [t for t in complete if not feasible(t)]
+        ax.scatter([t.number for t in bad], [t.values[i] for t in bad], s=10, color="#cccccc",
+                   label="infeasible")
+        ax.scatter([t.number for t in ok], [t.values[i] for t in ok], s=12, color="#3182bd",
+                   label="feasible")
+        best = (np.maximum if direction == StudyDirection.MAXIMIZE else np.minimum).accumulate(
+            [t.values[i] for t in ok]) if ok else []
+        ax.step([t.number for t in ok], best, where="post", color="#d62728", label="best feasible")
+        ax.set_ylabel(name)
+        ax.set_title(f"{name} per trial ({_arrow(direction)})", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    if numbers:
+        axes[-1].plot(numbers, volumes, color="#31a354")
+        axes[-1].set_ylabel("hypervolume")
+        axes[-1].set_title("Hypervolume of the feasible front", fontsize=10)
+        axes[-1].grid(alpha=0.3)
+    axes[-1].set_xlabel("trial number")
+    return fig
+
+
+def importance_data(study: optuna.Study) -> pd.DataFrame:
+    """Parameter importance per objective (PED-ANOVA; maximised objectives negated first)."""
+    columns = {}
+    for i, (name, direction) in enumerate(zip(_names(study), study.directions)):
+        sign = -1.0 if direction == StudyDirection.MAXIMIZE else 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            columns[name] = optuna.importance.get_param_importances(
+                study, target=lambda t, i=i, sign=sign: sign * t.values[i])
+    return pd.DataFrame(columns).fillna(0.0)
+
+
+def importance_figure(importances: pd.DataFrame) -> Figure:
+    fig = Figure(figsize=(WIDTH, 0.35 * max(len(importances), 4) + 1.5), layout="constrained")
+    ax = fig.add_subplot()
+    order = importances.sum(axis=1).sort_values().index
+    importances.loc[order].plot.barh(ax=ax, width=0.8)
+    ax.set_xlabel("importance (share of the objective's variation)")
+    ax.set_title("Parameter importances per objective")
+    ax.grid(alpha=0.3, axis="x")
+    return fig
+
+
+def curves_figure(curves: dict[str, pd.DataFrame]) -> Figure:
+    """Happiness and WG over iterations per parameter set: mean of the living, 25–75 % band."""
+    fig = Figure(figsize=(WIDTH, 7.0), layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True, height_ratios=[3, 3, 1.4])
+    for name, frame in curves.items():
+        colour = SET_COLOURS.get(name, None)
+        for ax, key in zip(axes[:2], ("h", "wg")):
+            ax.plot(frame["t"], frame[f"{key}_mean"], color=colour, label=name)
+            ax.fill_between(frame["t"], frame[f"{key}_q25"], frame[f"{key}_q75"], color=colour,
+                            alpha=0.15)
+        axes[2].plot(frame["t"], frame["alive"] / frame["alive"].iloc[0], color=colour, label=name)
+    axes[0].set_ylabel("happiness")
+    axes[0].set_title("Happiness over iterations (mean of the agents alive; band: 25–75 %)")
+    axes[1].set_ylabel("weighted goodness")
+    axes[1].set_title("Weighted goodness over iterations (lower is better)")
+    axes[2].set_ylabel("alive")
+    axes[2].set_xlabel("iteration")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    return fig
+
+
+def path_figure(env: Environment, positions: np.ndarray, title: str) -> Figure:
+    """The first magnitude of `env` as a heat map with the agent's path drawn on it."""
+    fig = Figure(figsize=(7.0, 6.0), layout="constrained")
+    ax = fig.add_subplot()
+    image = ax.imshow(env.grid[:, :, 0], cmap="viridis", vmin=-10, vmax=10, origin="upper")
+    fig.colorbar(image, ax=ax, label="magnitude 0 (value in [-10, 10])")
+    path = np.vstack([np.array(env.start)[None, :], positions])
+    ax.plot(path[:, 1], path[:, 0], "-", color="white", linewidth=1.2, alpha=0.9)
+    ax.scatter(*env.start[::-1], marker="o", s=80, color="white", edgecolor="black", label="start",
+               zorder=5)
+    ax.scatter(path[-1, 1], path[-1, 0], marker="X", s=100, color="#d62728", edgecolor="black",
+               label="end", zorder=5)
+    ax.set_xlabel("column")
+    ax.set_ylabel("row")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper right", fontsize=8)
+    return fig
