@@ -12,7 +12,6 @@ import optuna
 import pytest
 import yaml
 
-from gw_tune.cli import main
 
 PG_URL = os.environ.get("GW_TUNE_TEST_PG", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
 
@@ -51,18 +50,6 @@ def write_study(tmp_path: Path):
 @pytest.fixture
 def journal(tmp_path: Path) -> str:
     return str(tmp_path / "studies.journal")
-
-
-@pytest.fixture
-def cli(capsys):
-    """cli(*args) → (exit code, stdout, stderr) of gw-tune run in this process."""
-
-    def run(*args: str) -> tuple[int, str, str]:
-        code = main([str(a) for a in args])
-        out, err = capsys.readouterr()
-        return code, out, err
-
-    return run
 
 
 def gw_tune_subprocess(*args: str, cwd: Path, **kwargs) -> subprocess.Popen:

@@ -7,13 +7,7 @@ import json
 import pytest
 import yaml
 
-from .conftest import TINY
-
-
-def one_line_error(err: str) -> str:
-    lines = [line for line in err.splitlines() if line.startswith("Error:")]
-    assert len(lines) == 1 and "Traceback" not in err, err
-    return lines[0]
+from tests.conftest import one_line_error
 
 
 def test_changed_study_file_is_refused(write_study, journal, cli):

@@ -1,0 +1,76 @@
+"""The report page in a real browser: headless Chromium (via chromedriver) renders it from file://.
+
+Every image loads, the tables are in the rendered DOM, and a screenshot is not blank. Set
+GW_TUNE_REPORT=DIR to check another report directory and GW_TUNE_SCREENSHOT=FILE to keep the
+screenshot (the README's picture is made this way).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import struct
+import zlib
+from pathlib import Path
+
+import pytest
+
+webdriver = pytest.importorskip("selenium.webdriver")
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMEDRIVER = shutil.which("chromedriver")
+
+
+@pytest.fixture
+def browser(tmp_path):
+    if not (CHROMIUM and CHROMEDRIVER):
+        pytest.fail("the browser test needs Debian's chromium and chromium-driver (see .ci/run)")
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    options = Options()
+    options.binary_location = CHROMIUM
+    for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1366,900"):
+        options.add_argument(flag)
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    yield driver
+    driver.quit()
+
+
+def png_pixels_vary(png: bytes) -> bool:
+    """True when the screenshot has more than a handful of distinct byte values (not blank)."""
+    width, height = struct.unpack(">II", png[16:24])
+    data, pos = b"", 8
+    while pos < len(png):
+        length = struct.unpack(">I", png[pos:pos + 4])[0]
+        kind = png[pos + 4:pos + 8]
+        if kind == b"IDAT":
+            data += png[pos + 8:pos + 8 + length]
+        pos += 12 + length
+    raw = zlib.decompress(data)
+    return width > 500 and height > 500 and len(set(raw[::97])) > 20
+
+
+def test_report_renders_in_chromium(made, browser, tmp_path):
+    report = Path(os.environ.get("GW_TUNE_REPORT", made.report))
+    browser.get((report / "index.html").resolve().as_uri())
+    images = browser.execute_script(
+        "return [...document.images].map(i => [i.getAttribute('src'), i.complete, i.naturalWidth])")
+    assert len(images) >= 5
+    broken = [src for src, complete, width in images if not (complete and width > 0)]
+    assert not broken, f"images that did not load: {broken}"
+    tables = browser.execute_script("return [...document.querySelectorAll('table')].map(t => t.id)")
+    for table_id in ("t-summary", "t-pareto", "t-env-chosen", "t-validation-differences", "t-trials"):
+        assert table_id in tables
+    rows = browser.execute_script("return document.querySelectorAll('#t-trials tbody tr').length")
+    assert rows == len(made.study().trials) or "GW_TUNE_REPORT" in os.environ
+    width = browser.execute_script("return document.documentElement.scrollWidth")
+    assert width <= 1366, "the page scrolls sideways at laptop width"
+    shot = browser.get_screenshot_as_png()
+    assert png_pixels_vary(shot)
+    keep = os.environ.get("GW_TUNE_SCREENSHOT")
+    if keep:
+        browser.set_window_size(1366, 1400)
+        Path(keep).write_bytes(browser.get_screenshot_as_png())

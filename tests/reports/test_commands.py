@@ -1,0 +1,138 @@
+"""report / validate / export / dashboard from the command line: outputs, round trips, errors."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+
+import pandas as pd
+import pytest
+import yaml
+
+from agent import Params, run_suite
+from reports import choose
+from tests.tuning.conftest import TINY
+from tests.conftest import one_line_error
+from tuning import load_study, parse_study, run_study
+from tuning._run import stored_spec
+
+
+def test_report_prints_its_path_and_honours_trial(made, cli, tmp_path):
+    out = tmp_path / "r3"
+    code, stdout, _ = cli("report", "--study", made.name, "--storage", made.url, "--out", out,
+                          "--trial", 3, "-q")
+    assert code == 0 and stdout.strip() == str((out / "index.html").resolve())
+    pareto = pd.read_csv(out / "pareto.csv")
+    assert "trial 3, chosen with --trial" in (out / "index.html").read_text()
+    assert 3 not in pareto.loc[pareto["chosen"], "number"].tolist() or pareto["chosen"].sum() == 1
+    by_env = pd.read_csv(out / "by_env_chosen.csv")
+    assert by_env.iloc[-1]["MH"] == pytest.approx(made.study().trials[3].values[0])
+
+
+def test_export_round_trip(made, cli, tmp_path):
+    path = tmp_path / "best.yaml"
+    code, _, _ = cli("export", "--study", made.name, "--storage", made.url, "-o", path, "-q")
+    assert code == 0
+    study = made.study()
+    chosen = choose(study, stored_spec(study).selection)
+    params = Params.from_yaml(path)
+    assert params == Params(**chosen.user_attrs["agent_params"])
+    doc = yaml.safe_load(path.read_text())
+    prov = doc["provenance"]
+    assert prov["study"] == made.name and prov["trial"] == chosen.number
+    assert prov["values"] == {"MH": chosen.values[0], "MWG": chosen.values[1]}
+    assert prov["constraints"] == chosen.constraints
+    assert prov["fingerprint"] == study.user_attrs["fingerprint"] and prov["gw_tune"] and prov["date"]
+
+    # `simulate --params best.yaml` runs exactly those parameters
+    code, out, _ = cli("simulate", "--params", path, "--envs", "ES20M5,ES20M20", "--format", "json", "-q")
+    assert code == 0
+    direct = run_suite(params, iterations=params.iterations, draws=1, envs=("ES20M5", "ES20M20"))
+    assert [row["MH"] for row in json.loads(out)] == direct["MH"].tolist()
+
+    # a study's `fixed:` takes the file unchanged
+    spec = parse_study({**TINY, "suite": {**TINY["suite"], "iterations": params.iterations},
+                        "fixed": doc}, source="fixed.yaml")
+    assert spec.fixed == params
+
+
+def test_export_to_stdout(made, cli):
+    code, out, _ = cli("export", "--study", made.name, "--storage", made.url, "--trial", 2, "-o", "-")
+    assert code == 0 and yaml.safe_load(out)["provenance"]["trial"] == 2
+
+
+def test_validate_command(made, cli):
+    code, out, err = cli("validate", "--study", made.name, "--storage", made.url, "--draws", 3,
+                         "--format", "json")
+    assert code == 0
+    data = json.loads(out)
+    spec = stored_spec(made.study())
+    assert data["draws"] == [spec.suite.draws, spec.suite.draws + 1, spec.suite.draws + 2]
+    assert {row["set"] for row in data["per_draw"]} == {"chosen", "initial", "paper-final"}
+    assert {row["metric"] for row in data["differences"]} >= {"MH", "MWG", "deaths"}
+    code, out, _ = cli("validate", "--study", made.name, "--storage", made.url, "--draws", 2,
+                       "--seed", 99)
+    assert code == 0 and "chosen − paper-final" in out and "ci95_low" in out
+
+
+@pytest.mark.parametrize("command", ["report", "validate", "export"])
+def test_unknown_study(command, made, cli, tmp_path):
+    extra = ["-o", tmp_path / "x.yaml"] if command == "export" else []
+    code, _, err = cli(command, "--study", "rap", "--storage", made.url, *extra)
+    assert code == 1 and "no study named `rap`" in one_line_error(err)
+
+
+def test_no_feasible_trial(cli, tmp_path):
+    data = {**TINY, "name": "hopeless", "constraints": {"deaths": -1}, "baselines": []}
+    path = tmp_path / "hopeless.yaml"
+    path.write_text(yaml.safe_dump(data))
+    url = str(tmp_path / "h.journal")
+    run_study(load_study(str(path)), storage_url=url, trials=2)
+    for args in (["report"], ["export", "-o", tmp_path / "x.yaml"], ["validate"]):
+        code, _, err = cli(*args, "--study", "hopeless", "--storage", url)
+        assert code == 1 and "has no feasible trial" in one_line_error(err)
+    assert not (tmp_path / "x.yaml").exists()
+
+
+def test_unwritable_output(made, cli, tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    code, _, err = cli("report", "--study", made.name, "--storage", made.url, "--out", blocker / "r")
+    assert code == 1 and "cannot write the report" in one_line_error(err)
+    code, _, err = cli("export", "--study", made.name, "--storage", made.url, "-o", blocker / "b.yaml")
+    assert code == 1 and "cannot write" in one_line_error(err)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_dashboard_serves_the_study(made):
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "gw_tune.cli", "dashboard", "--study", made.name,
+                             "--storage", made.url, "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = proc.stdout.readline().strip()
+        assert url.startswith(f"http://127.0.0.1:{port}/dashboard/studies/")
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/studies", timeout=2) as r:
+                    studies = json.load(r)["study_summaries"]
+                break
+            except OSError:
+                assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+                time.sleep(0.3)
+        assert [s["study_name"] for s in studies] == [made.name]
+        with urllib.request.urlopen(url, timeout=5) as page:
+            assert page.status == 200
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)

@@ -1,0 +1,147 @@
+"""The report directory: each table's columns and values, the figures, selection, validation."""
+
+from __future__ import annotations
+
+import struct
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import pytest
+from optuna.trial import TrialState
+
+from agent import METRICS, Params
+from reports import choose, paper_table, published_table
+from reports._curves import alive_average
+from reports._hypervolume import hypervolume_2d, hypervolume_history
+from reports._validate import fresh_draws
+from tuning import feasible, runs_frame
+from tuning._run import stored_spec
+from tuning._spec import SelectionSpec
+
+FIGURES = ["pareto.png", "history.png", "importances.png", "curves.png", "path.png"]
+
+
+def read(made, name: str) -> pd.DataFrame:
+    return pd.read_csv(made.report / name)
+
+
+def test_trials_table(made):
+    study, table = made.study(), read(made, "trials.csv")
+    assert list(table["number"]) == [t.number for t in study.trials]
+    assert list(table["state"]) == [t.state.name for t in study.trials]
+    for column in ("MH", "MWG", "constraint:deaths", "feasible", "duration_s", "param:tau_c",
+                   "param:tau_r_gap", "param:attentional_limit", "param:lambda_h"):
+        assert column in table.columns
+    for t, row in zip(study.trials, table.itertuples()):
+        assert row.MH == pytest.approx(t.values[0], rel=1e-12)
+        assert getattr(row, "feasible") == feasible(t)
+
+
+def test_pareto_table_is_best_trials_with_the_chosen_marked(made):
+    study, table = made.study(), read(made, "pareto.csv")
+    assert sorted(table["number"]) == sorted(t.number for t in study.best_trials)
+    assert list(table["MH"]) == sorted(table["MH"], reverse=True)  # sorted, best MH first
+    chosen = choose(study, stored_spec(study).selection)
+    assert table.loc[table["chosen"], "number"].tolist() == [chosen.number]
+
+
+def test_per_environment_tables(made):
+    study = made.study()
+    chosen = choose(study, stored_spec(study).selection)
+    table = read(made, "by_env_chosen.csv")
+    expected = paper_table(runs_frame(chosen))
+    assert list(table.columns) == ["ENV", *METRICS, "deaths"]
+    pd.testing.assert_frame_equal(table, expected, check_dtype=False)
+    baseline = next(t for t in study.trials if t.user_attrs.get("baseline") == "paper-final")
+    pd.testing.assert_frame_equal(read(made, "by_env_paper-final.csv"),
+                                  paper_table(runs_frame(baseline)), check_dtype=False)
+    published = read(made, "by_env_published_initial.csv")
+    pd.testing.assert_frame_equal(published, published_table("initial"), check_dtype=False)
+    assert published.iloc[-1]["ENV"] == "MEAN" and published.iloc[-1]["MH"] == pytest.approx(7.4239, abs=1e-3)
+    assert published.loc[published.ENV == "ES100M5", "deaths"].item() == 1
+
+
+def test_summary_table(made):
+    summary = dict(read(made, "summary.csv").itertuples(index=False))
+    study = made.study()
+    assert summary["fingerprint"] == study.user_attrs["fingerprint"]
+    assert "complete 10" in summary["trials"] and "tpe" in summary["sampler"]
+    assert summary["gw-tune"].startswith("0.") and "optuna" in summary["packages"]
+
+
+@pytest.mark.parametrize("name", FIGURES)
+def test_figures_are_real_pngs(made, name):
+    data = (made.report / name).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    width, height = struct.unpack(">II", data[16:24])
+    assert width >= 600 and height >= 250 and len(data) > 15_000
+    assert plt.get_fignums() == []  # nothing left open
+
+
+def test_curves_average_the_living(made):
+    curves = read(made, "curves_chosen.csv")
+    spec = stored_spec(made.study())
+    assert len(curves) == spec.suite.iterations
+    assert curves["alive"].iloc[0] == len(spec.suite.envs) * spec.suite.draws
+    assert curves["alive"].is_monotonic_decreasing
+    assert (curves.h_q25 <= curves.h_q75).all()
+
+
+def test_alive_average_by_hand():
+    runs = [(np.array([5.0, 6.0, 7.0]), np.array([1.0, 2.0, 3.0])), (np.array([3.0]), np.array([5.0]))]
+    frame = alive_average(runs, 3)
+    assert list(frame["alive"]) == [2, 1, 1]
+    assert list(frame["h_mean"]) == [4.0, 6.0, 7.0]  # the dead agent stops counting
+    assert list(frame["wg_mean"]) == [3.0, 2.0, 3.0]
+
+
+def test_selection_rules_and_override(made):
+    study = made.study()
+    front = study.best_trials
+    best_mh = max(t.values[0] for t in front)
+    rule = SelectionSpec("mh-margin", margin=0.05)
+    picked = choose(study, rule)
+    near = [t for t in front if t.values[0] >= best_mh - 0.05]
+    assert picked.values[1] == min(t.values[1] for t in near)
+    assert choose(study, SelectionSpec("mh-margin", margin=0.0)).values[0] == best_mh
+    assert choose(study, SelectionSpec("knee")) in front
+    assert choose(study, rule, trial=3).number == 3
+    with pytest.raises(LookupError, match="no trial 99"):
+        choose(study, rule, trial=99)
+
+
+def test_validation_uses_fresh_draws(made):
+    spec = stored_spec(made.study())
+    seed, first = fresh_draws(spec, 5, None)
+    assert seed == spec.suite.seed and first >= spec.suite.draws
+    per_draw = read(made, "validation_per_draw.csv")
+    assert set(per_draw["set"]) == {"chosen", "initial", "paper-final"}
+    assert set(per_draw["draw"]).isdisjoint(range(spec.suite.draws))
+    diff = read(made, "validation_differences.csv").set_index("metric")
+    a = per_draw[per_draw.set == "chosen"].set_index("draw")["MH"]
+    b = per_draw[per_draw.set == "paper-final"].set_index("draw")["MH"]
+    assert diff.loc["MH", "difference"] == pytest.approx((a - b).mean())
+    assert diff.loc["MH", "ci95_low"] <= diff.loc["MH", "difference"] <= diff.loc["MH", "ci95_high"]
+
+
+def test_hypervolume_2d_by_hand():
+    assert hypervolume_2d([(1, 3), (2, 2), (3, 1)], (4, 4)) == pytest.approx(3 + 2 + 1)
+    assert hypervolume_2d([(1, 1)], (2, 3)) == pytest.approx(2)
+    assert hypervolume_2d([(1, 1), (1.5, 1.5)], (2, 2)) == pytest.approx(1)  # dominated point adds 0
+    assert hypervolume_2d([(5, 5)], (4, 4)) == 0.0
+
+
+def test_hypervolume_history_never_falls(made):
+    numbers, volumes = hypervolume_history(made.study())
+    assert len(numbers) == 10 and np.all(np.diff(volumes) >= 0) and volumes[-1] > 0
+
+
+def test_page_lists_every_table_and_image(made):
+    text = (made.report / "index.html").read_text()
+    for table_id in ("t-summary", "t-pareto", "t-env-chosen", "t-env-initial", "t-env-paper-final",
+                     "t-env-published-initial", "t-validation-differences", "t-trials"):
+        assert f'id="{table_id}"' in text
+    for name in FIGURES:
+        assert f'src="{name}"' in text
+    assert "http" not in text.replace('content="width=device-width', "")  # no network use
