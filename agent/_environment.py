@@ -71,12 +71,12 @@ def build_grid(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray, n
     """The grid and preference ids of MODEL.md §1.2–1.4, RNG calls in the contract's order."""
     rng = np.random.default_rng(env_seed)
     raw = rng.standard_normal((side, side, magnitudes))
-    grid = np.empty_like(raw)
-    for k in range(magnitudes):
-        layer = gaussian_filter(raw[:, :, k], sigma=SIGMA, mode="reflect")
-        lo, hi = layer.min(), layer.max()
-        # Scale the unit interval first so that the extremes land exactly on ±ALPHA.
-        grid[:, :, k] = -ALPHA + 2 * ALPHA * ((layer - lo) / (hi - lo))
+    # Each layer filtered on its own: sigma 0 on the magnitude axis skips it, and gives the same
+    # numbers as a 2-D filter per layer, faster (tests/agent/test_environment.py checks that).
+    smooth = gaussian_filter(raw, sigma=(SIGMA, SIGMA, 0), mode="reflect")
+    lo, hi = smooth.min(axis=(0, 1)), smooth.max(axis=(0, 1))
+    # Scale the unit interval first so that the extremes land exactly on ±ALPHA.
+    grid = -ALPHA + 2 * ALPHA * ((smooth - lo) / (hi - lo))
     pref_ids = rng.integers(0, 4, size=magnitudes)
     return grid, pref_ids
 
