@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import pytest
 import yaml
@@ -54,16 +55,18 @@ def test_usage_errors(args, code, message, cli, tmp_path, monkeypatch):
     assert message in one_line_error(err)
 
 
-def test_gp_without_torch_is_a_config_error(write_study, journal, cli):
-    pytest.importorskip("optuna")
-    try:
-        import torch  # noqa: F401
-        pytest.skip("torch is installed here: GP is available")
-    except ImportError:
-        pass
+def test_gp_without_torch_is_a_config_error(write_study, journal, cli, monkeypatch):
+    monkeypatch.setitem(sys.modules, "torch", None)  # as if PyTorch were not installed
     path = write_study(sampler={"name": "gp", "seed": 0})
     rc, _, err = cli("--study", path, "--storage", journal)
     assert rc == 2 and "gp needs PyTorch" in one_line_error(err)
+
+
+def test_gp_sampler_runs_with_constraints(write_study, journal, cli):
+    pytest.importorskip("torch", reason="the gp extra (PyTorch) is not installed")
+    path = write_study(sampler={"name": "gp", "seed": 0, "options": {"n_startup_trials": 2}})
+    rc, out, err = cli("--study", path, "--trials", 4, "--storage", journal, "-q")
+    assert rc == 0 and "4 complete, 0 failed" in out, err
 
 
 def test_bad_sampler_option(write_study, journal, cli):
