@@ -75,8 +75,10 @@ def build_grid(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray, n
     # numbers as a 2-D filter per layer, faster (tests/agent/test_environment.py checks that).
     smooth = gaussian_filter(raw, sigma=(SIGMA, SIGMA, 0), mode="reflect")
     lo, hi = smooth.min(axis=(0, 1)), smooth.max(axis=(0, 1))
-    # Scale the unit interval first so that the extremes land exactly on ±ALPHA.
-    grid = -ALPHA + 2 * ALPHA * ((smooth - lo) / (hi - lo))
+    grid = -ALPHA + 2 * ALPHA * (smooth - lo) / (hi - lo)  # MODEL.md's formula, left to right
+    # It gives exactly -ALPHA at the minimum, but 2α·d/d can round to α ± 1 ulp at the maximum:
+    # pin the maximum so that each layer reaches exactly ±ALPHA, as the contract also says.
+    grid[smooth == hi] = ALPHA
     pref_ids = rng.integers(0, 4, size=magnitudes)
     return grid, pref_ids
 

@@ -59,6 +59,8 @@ class Params:
     """η, step of the global-workspace module-weight learning."""
 
     PRESETS: ClassVar[tuple[str, ...]] = ("initial", "paper-final", "paper-final-literal")
+    INTEGER_FIELDS: ClassVar[tuple[str, ...]] = ("iterations", "attentional_limit", "stm_capacity",
+                                                 "ltm_capacity")
 
     def __post_init__(self) -> None:
         _validate(self)
@@ -134,8 +136,6 @@ class Params:
         return dataclasses.replace(self, **changes)
 
 
-_INT_FIELDS = ("iterations", "attentional_limit", "stm_capacity", "ltm_capacity")
-
 _PRESET_VALUES: dict[str, dict[str, int | float]] = {
     "initial": dict(iterations=100, h0=5.0, fatigue=0.1, tau_d=2.0, tau_c=3.0, tau_r=4.0,
                     attentional_limit=2, stm_capacity=3, beta_s=2.0, ltm_capacity=2, beta_l=4.0,
@@ -155,7 +155,7 @@ def _validate(p: Params) -> None:
         value = getattr(p, f.name)
         if isinstance(value, bool):
             raise ValueError(f"`{f.name}` must be a number, got {value!r}")
-        if f.name in _INT_FIELDS:
+        if f.name in Params.INTEGER_FIELDS:
             if not isinstance(value, numbers.Integral):
                 raise ValueError(f"`{f.name}` must be an integer, got {value!r}")
             object.__setattr__(p, f.name, int(value))  # numpy integers become plain ints

@@ -115,10 +115,11 @@ def _spec(args: argparse.Namespace):
 
 
 def _storage(args: argparse.Namespace):
+    """The storage of a command that only reads: it must exist already."""
     from tuning import open_storage
 
     try:
-        return open_storage(args.storage)
+        return open_storage(args.storage, create=False)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -152,9 +153,7 @@ def cmd_run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 130
     if progress is not None and result.new_complete:
-        from tuning import load, open_storage
-
-        progress(load(open_storage(args.storage), spec.name), time.perf_counter() - result.elapsed,
+        progress(result.study, time.perf_counter() - result.elapsed,
                  result.complete - result.new_complete, force=True)
     overhead = result.elapsed - result.objective_time / max(args.workers, 1)
     _log(args, f"{result.new_complete} new complete trials in {result.elapsed:.1f} s "
@@ -162,12 +161,10 @@ def cmd_run(args: argparse.Namespace) -> int:
                f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")
     print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed; "
           f"stored in {describe(args.storage)}")
-    if result.complete < min(args.trials, 1 if not spec.search else args.trials):
-        from tuning import load, open_storage
-
-        reason = last_failure(load(open_storage(args.storage), spec.name))
-        raise RuntimeError(f"the study stopped at {result.complete} complete trials; "
-                           f"last failure: {reason}")
+    wanted = 1 if not spec.search else args.trials
+    if result.complete < wanted:
+        raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
+                           f"last failure: {last_failure(result.study)}")
     return 0
 
 
@@ -316,22 +313,37 @@ def cmd_export(args: argparse.Namespace) -> int:
 @command
 def cmd_dashboard(args: argparse.Namespace) -> int:
     """Serve optuna-dashboard on the study's storage at 127.0.0.1 (Ctrl-C stops it)."""
+    from wsgiref.simple_server import WSGIRequestHandler, make_server
+
     import optuna_dashboard
 
     from tuning import StudyNotFound, load
 
+    if not 0 < args.port < 65536:
+        raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
     storage = _storage(args)
     try:
         study_id = load(storage, args.study)._study_id
     except StudyNotFound as exc:
         raise RuntimeError(exc.args[0]) from None
+
+    class Quiet(WSGIRequestHandler):
+        def log_message(self, *_args) -> None:  # no access log on stderr
+            pass
+
+    try:
+        server = make_server("127.0.0.1", args.port, optuna_dashboard.wsgi(storage), handler_class=Quiet)
+    except OSError as exc:
+        raise RuntimeError(f"cannot listen on 127.0.0.1:{args.port}: {exc.strerror or exc}") from None
     print(f"http://127.0.0.1:{args.port}/dashboard/studies/{study_id}", flush=True)
     _log(args, "optuna-dashboard ignores Optuna 5 constraints (its Pareto view includes infeasible "
                "trials): the report is the authoritative view")
     try:
-        optuna_dashboard.run_server(storage, host="127.0.0.1", port=args.port)
+        server.serve_forever()
     except KeyboardInterrupt:
         pass
+    finally:
+        server.server_close()
     return 0
 
 
@@ -443,6 +455,12 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    if debug:  # Optuna's own log lines (tracebacks of failed trials included) come back
+        import optuna
+
+        import tuning._run  # noqa: F401 — it quietens Optuna on import
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
         args = build_parser().parse_args(argv)
         args.quiet = getattr(args, "quiet", False)

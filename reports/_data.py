@@ -11,15 +11,11 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import Params
 from reports._paper import published_table
 from reports._tables import paper_table
-from tuning import evaluate, feasible, runs_frame
-from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL
+from tuning import evaluate, feasible, metric_names, runs_frame
+from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_PARAMS, ATTR_WALL
 from tuning._spec import StudySpec
 
 PAPER_SETS = ("initial", "paper-final")
-
-
-def metric_names(study: optuna.Study) -> list[str]:
-    return study.metric_names or [f"value{i}" for i in range(len(study.directions))]
 
 
 def trials_table(study: optuna.Study) -> pd.DataFrame:
@@ -54,17 +50,19 @@ def pareto_table(study: optuna.Study, chosen: FrozenTrial) -> pd.DataFrame:
     return table.reset_index(drop=True)
 
 
-def baseline_runs(study: optuna.Study, spec: StudySpec, preset: str) -> pd.DataFrame:
-    """A paper set's runs on the study's draws: its stored baseline trial, else evaluated now.
+def paper_set(spec: StudySpec, preset: str) -> Params:
+    """A paper parameter set as the paper defines it (every value), at the study's T."""
+    return Params.preset(preset).replace(iterations=spec.suite.iterations)
 
-    Either way it is the preset's values of the searched parameters in the study's world (the
-    `fixed` values) at the study's T — exactly what a baseline trial runs.
-    """
+
+def paper_runs(study: optuna.Study, spec: StudySpec, preset: str) -> pd.DataFrame:
+    """A paper set's runs on the study's draws: a stored trial with exactly those parameters
+    (in the main study, the paper-final baseline), else simulated now with the study's seeds."""
+    wanted = paper_set(spec, preset).to_dict()
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-        if t.user_attrs.get(ATTR_BASELINE) == preset:
+        if t.user_attrs.get(ATTR_PARAMS) == wanted:
             return runs_frame(t)
-    params = spec.params_from(spec.optuna_values(Params.preset(preset)))
-    return evaluate(spec, params)[0]
+    return evaluate(spec, paper_set(spec, preset))[0]
 
 
 def environment_tables(study: optuna.Study, spec: StudySpec,
@@ -72,7 +70,7 @@ def environment_tables(study: optuna.Study, spec: StudySpec,
     """Per-environment tables in the paper's layout: chosen, the paper's sets, the paper's numbers."""
     tables = {"chosen": paper_table(runs_frame(chosen))}
     for preset in PAPER_SETS:
-        tables[preset] = paper_table(baseline_runs(study, spec, preset))
+        tables[preset] = paper_table(paper_runs(study, spec, preset))
     for preset in PAPER_SETS:
         tables[f"published {preset}"] = published_table(preset)
     return tables

@@ -9,6 +9,7 @@ import yaml
 from optuna.trial import FrozenTrial
 
 from agent import Params
+from tuning import metric_names
 from tuning._objective import ATTR_PARAMS
 
 
@@ -17,7 +18,7 @@ def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
     from gw_tune import __version__
 
     params = Params(**trial.user_attrs[ATTR_PARAMS])
-    names = study.metric_names or [f"value{i}" for i in range(len(trial.values))]
+    names = metric_names(study)
     provenance = {
         "study": study.study_name,
         "trial": trial.number,

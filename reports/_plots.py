@@ -16,14 +16,10 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import Environment
 from reports._hypervolume import hypervolume_history
-from tuning import feasible
+from tuning import feasible, metric_names
 
 WIDTH = 9.0  # inches: legible at page width at 110 dpi
 SET_COLOURS = {"chosen": "#d62728", "initial": "#7f7f7f", "paper-final": "#1f77b4"}
-
-
-def _names(study: optuna.Study) -> list[str]:
-    return study.metric_names or [f"value{i}" for i in range(len(study.directions))]
 
 
 def _arrow(direction: StudyDirection) -> str:
@@ -33,7 +29,7 @@ def _arrow(direction: StudyDirection) -> str:
 def pareto_figure(study: optuna.Study, chosen: FrozenTrial,
                   baselines: dict[str, FrozenTrial]) -> Figure:
     """Second objective (x) against the first (y): feasible, infeasible, the front, chosen, paper."""
-    names = _names(study)
+    names = metric_names(study)
     fig = Figure(figsize=(WIDTH, 5.5), layout="constrained")
     ax = fig.add_subplot()
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
@@ -51,7 +47,8 @@ def pareto_figure(study: optuna.Study, chosen: FrozenTrial,
     for name, trial in baselines.items():
         ax.scatter(trial.values[1], trial.values[0], marker="s", s=90, edgecolor="black",
                    color=SET_COLOURS.get(name, "#ff7f0e"), zorder=5,
-                   label=f"{name} (trial {trial.number}{'' if feasible(trial) else ', infeasible'})")
+                   label=f"baseline {name} (trial {trial.number}"
+                         f"{'' if feasible(trial) else ', infeasible'})")
     ax.scatter(chosen.values[1], chosen.values[0], marker="*", s=320, color=SET_COLOURS["chosen"],
                edgecolor="black", zorder=6, label=f"chosen (trial {chosen.number})")
     ax.set_xlabel(f"{names[1]} ({_arrow(study.directions[1])})")
@@ -64,7 +61,7 @@ def pareto_figure(study: optuna.Study, chosen: FrozenTrial,
 
 def history_figure(study: optuna.Study) -> Figure:
     """Each objective over trials (best feasible so far as a line), and the hypervolume."""
-    names = _names(study)
+    names = metric_names(study)
     numbers, volumes = hypervolume_history(study)
     rows = len(names) + (1 if numbers else 0)
     fig = Figure(figsize=(WIDTH, 2.6 * rows), layout="constrained")
@@ -96,7 +93,7 @@ def history_figure(study: optuna.Study) -> Figure:
 def importance_data(study: optuna.Study) -> pd.DataFrame:
     """Parameter importance per objective (PED-ANOVA; maximised objectives negated first)."""
     columns = {}
-    for i, (name, direction) in enumerate(zip(_names(study), study.directions)):
+    for i, (name, direction) in enumerate(zip(metric_names(study), study.directions)):
         sign = -1.0 if direction == StudyDirection.MAXIMIZE else 1.0
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

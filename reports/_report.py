@@ -14,11 +14,12 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import Params, make_environment, simulate
 from reports import _plots as plots
 from reports._curves import alive_average, record_series
-from reports._data import (PAPER_SETS, environment_tables, metric_names, pareto_table,
+from reports._data import (PAPER_SETS, environment_tables, pareto_table, paper_set,
                            summary_table, trials_table)
 from reports._html import Section, page, table_html
-from reports._validate import Validation, paper_params, validate
+from reports._validate import Validation, validate
 from tuning._objective import ATTR_BASELINE, ATTR_PARAMS
+from tuning import metric_names
 from tuning._spec import StudySpec
 
 DPI = 110
@@ -81,7 +82,7 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     if importances is not None:
         csv(importances.reset_index(names="parameter"), "importances.csv")
         png(plots.importance_figure(importances), "importances.png")
-    sets = {"chosen": chosen_params, **{p: paper_params(spec, p) for p in PAPER_SETS}}
+    sets = {"chosen": chosen_params, **{p: paper_set(spec, p) for p in PAPER_SETS}}
     curves = {name: alive_average(record_series(spec, params), spec.suite.iterations)
               for name, params in sets.items()}
     for name, frame in curves.items():
@@ -132,8 +133,8 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
                            "value": [f"{v:.4g}" if isinstance(v, float) else str(v)
                                      for v in chosen_params.to_dict().values()]})
     env_tables = [("chosen", f"Chosen trial {chosen.number}"),
-                  ("paper-final", "paper-final (searched values; study's world)"),
-                  ("initial", "initial (searched values; study's world)"),
+                  ("paper-final", "The paper's final set, same draws"),
+                  ("initial", "The paper's initial set, same draws"),
                   ("published paper-final", "The paper's published final table (one draw)"),
                   ("published initial", "The paper's published initial table (one draw, T = 100)")]
     env_grid = "".join(f"<div>{table_html(by_env[key], 't-env-' + key.replace(' ', '-'), caption=caption, digits=3)}</div>"
@@ -149,14 +150,15 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
         .image("pareto.png", "Pareto front: feasible and infeasible trials, the front, the chosen trial "
                              "and the paper's sets")
         .text("Each point is a complete trial. Grey crosses break a constraint; the dark line joins the "
-              "feasible Pareto set (best_trials); squares are the paper's sets run as baselines.", note=True)
+              "feasible Pareto set (best_trials); squares are the baseline trials: the paper's values of "
+              "the searched parameters in the study's world.", note=True)
         .table(pareto, "t-pareto", caption="Feasible Pareto set (chosen row highlighted)",
                chosen_rows=chosen_row),
         Section("environments", "Per environment")
         .text(f"Means over the study's {spec.suite.draws} draws (seed {spec.suite.seed}, T = "
-              f"{spec.suite.iterations}) in the paper's layout; deaths counts runs. The paper's sets are "
-              "their values of the searched parameters in the study's world, exactly as the baseline "
-              "trials ran them. The published tables are the paper's single draw.", note=True)
+              f"{spec.suite.iterations}) in the paper's layout; deaths counts runs. The paper's sets run "
+              "with all their values (initial: fatigue 0.1, thresholds 2/3/4) on the same draws, seeds "
+              "and T. The published tables are the paper's single draw.", note=True)
         .raw(f'<div class="grid">{env_grid}</div>'),
         Section("validation", "Held-out validation")
         .text(f"Fresh draws {check.draws[0]}–{check.draws[-1]} of seed {check.seed}, never used by the "

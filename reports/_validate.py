@@ -9,6 +9,7 @@ import pandas as pd
 from scipy import stats
 
 from agent import METRICS, Params, run_suite
+from reports._data import PAPER_SETS, paper_set
 from tuning._spec import StudySpec
 
 COLUMNS = (*METRICS, "deaths")
@@ -31,16 +32,11 @@ def fresh_draws(spec: StudySpec, draws: int, seed: int | None) -> tuple[int, int
     return seed, 0
 
 
-def paper_params(spec: StudySpec, preset: str) -> Params:
-    """A paper set as the study's baselines run it: its searched values in the study's world."""
-    return spec.params_from(spec.optuna_values(Params.preset(preset)))
-
-
 def validate(spec: StudySpec, chosen: Params, *, draws: int = 5, seed: int | None = None) -> Validation:
     if draws < 2:
         raise ValueError(f"--draws must be >= 2 for a confidence interval, got {draws}")
     seed, first = fresh_draws(spec, draws, seed)
-    sets = {"chosen": chosen, **{p: paper_params(spec, p) for p in ("initial", "paper-final")}}
+    sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}
     frames = []
     for name, params in sets.items():
         runs = run_suite(params, iterations=spec.suite.iterations, draws=draws, seed=seed,
@@ -58,6 +54,8 @@ def _paired(per_draw: pd.DataFrame) -> pd.DataFrame:
     b = per_draw[per_draw.set == "paper-final"].set_index("draw")
     rows = []
     for column in COLUMNS:
+        if column == "MTI":  # a speed figure: it depends on run order and load, not on the set
+            continue
         diff = (a[column] - b[column]).to_numpy(dtype=float)
         n = len(diff)
         mean, sd = float(diff.mean()), float(diff.std(ddof=1))

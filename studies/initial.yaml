@@ -3,7 +3,7 @@ name: initial
 description: The paper's initial parameters on the suite, T = 100, for comparison.
 suite:
   envs: all
-  draws: 10
+  draws: 20
   iterations: 100
   seed: 2020
 fixed:
@@ -12,5 +12,5 @@ search: {}
 objectives:
   - {metric: MH, direction: maximize}
   - {metric: MWG, direction: minimize}
-constraints:
-  deaths: 0
+# No constraint: a comparison study, not a search (its one trial should be reportable).
+constraints: {}

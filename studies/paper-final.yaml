@@ -3,7 +3,7 @@ name: paper-final
 description: The paper's final parameters on the main study's suite, for comparison.
 suite:
   envs: all
-  draws: 10
+  draws: 20
   iterations: 500
   seed: 2020
 fixed:
@@ -12,5 +12,5 @@ search: {}
 objectives:
   - {metric: MH, direction: maximize}
   - {metric: MWG, direction: minimize}
-constraints:
-  deaths: 0
+# No constraint: a comparison study, not a search (its one trial should be reportable).
+constraints: {}

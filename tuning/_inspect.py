@@ -21,6 +21,11 @@ def feasible(trial: FrozenTrial) -> bool:
     return trial.state == TrialState.COMPLETE and all(v <= 0 for v in trial.constraints.values())
 
 
+def metric_names(study: optuna.Study) -> list[str]:
+    """The objectives' names (`value0`, … for a study made without them)."""
+    return study.metric_names or [f"value{i}" for i in range(len(study.directions))]
+
+
 def load(storage: optuna.storages.BaseStorage, name: str) -> optuna.Study:
     names = [s.study_name for s in storage.get_all_studies()]
     if name not in names:
@@ -46,7 +51,7 @@ def list_studies(storage: optuna.storages.BaseStorage) -> list[dict[str, Any]]:
 
 
 def trial_row(study: optuna.Study, trial: FrozenTrial) -> dict[str, Any]:
-    names = study.metric_names or [f"value{i}" for i in range(len(study.directions))]
+    names = metric_names(study)
     row: dict[str, Any] = {"trial": trial.number}
     row.update({n: v for n, v in zip(names, trial.values or [])})
     row.update({f"constraint:{k}": v for k, v in trial.constraints.items()})

@@ -8,6 +8,8 @@ import time
 import optuna
 from optuna.trial import TrialState
 
+from tuning._inspect import metric_names
+
 
 class Progress:
     """Prints at most one line per `every` seconds (and always the last one, via `finish`)."""
@@ -43,7 +45,7 @@ def best_feasible(study: optuna.Study) -> str:
     front = study.best_trials
     if not front:
         return "no feasible trial yet"
-    names = study.metric_names or [f"value{i}" for i in range(len(study.directions))]
+    names = metric_names(study)
     parts = []
     for i, (name, direction) in enumerate(zip(names, study.directions)):
         values = [t.values[i] for t in front]

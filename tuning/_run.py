@@ -17,7 +17,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params, make_environment
 from agent._kernel import warm_up
-from tuning._objective import ATTR_BASELINE, ATTR_FAIL, make_objective
+from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL, make_objective
 from tuning._provenance import provenance
 from tuning._spec import ConfigError, SamplerSpec, StudySpec, parse_study
 from tuning._storage import open_storage, reap_dead_trials, worker_id
@@ -25,10 +25,13 @@ from tuning._storage import open_storage, reap_dead_trials, worker_id
 ATTR_FINGERPRINT = "fingerprint"
 ATTR_SPEC = "spec"
 ATTR_PROVENANCE = "provenance"
+ATTR_BASELINES_ENQUEUED = "baselines_enqueued"
 SESSION_PREFIX = "session:"
 MAX_FAILURES = 25  # consecutive failed trials in one worker before it gives up
 
-optuna.logging.set_verbosity(optuna.logging.WARNING)
+# Optuna logs each failed trial with a traceback at WARNING; gw-tune prints one line per failure
+# instead (`--debug` turns Optuna's own logging back on).
+optuna.logging.set_verbosity(optuna.logging.ERROR)
 warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
 
 
@@ -38,6 +41,7 @@ class StudyMismatch(ConfigError):
 
 @dataclasses.dataclass
 class RunSummary:
+    study: optuna.Study
     complete: int
     failed: int
     new_complete: int
@@ -80,29 +84,38 @@ def session_seeds(spec: StudySpec, existing: int, workers: int) -> list[int]:
 
 
 def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optuna.Study:
-    """Create the study with its attrs and baselines once, or load it and check its fingerprint."""
+    """Create the study with its attrs and baselines once, or load it and check its fingerprint.
+
+    A study that exists without a fingerprint and without trials is one whose creator stopped (or
+    is still busy, on another host) between creating it and describing it: finish the set-up.
+    """
     directions = [o.direction for o in spec.objectives]
     try:
         study = optuna.create_study(study_name=spec.name, storage=storage, directions=directions)
-        created = True
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=spec.name, storage=storage)
-        created = False
-    if created:
-        study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)
-        study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(),
-                                        "file": spec.path})
-        study.set_user_attr(ATTR_PROVENANCE, provenance())
-        study.set_metric_names([o.metric for o in spec.objectives])
-    else:
-        check_fingerprint(spec, study)
-    if not study.user_attrs.get("baselines_enqueued"):
+        if ATTR_FINGERPRINT not in study.user_attrs:
+            time.sleep(1.0)  # another host may be setting it up right now
+    if ATTR_FINGERPRINT not in study.user_attrs and not study.get_trials(deepcopy=False):
+        _describe(study, spec)
+    check_fingerprint(spec, study)
+    if [d.name.lower() for d in study.directions] != directions:
+        raise StudyMismatch(f"{spec.path}: study `{spec.name}` has directions "
+                            f"{[d.name.lower() for d in study.directions]}, the file {directions}")
+    if not study.user_attrs.get(ATTR_BASELINES_ENQUEUED):
         for name in spec.baselines:
             params = Params.preset(name) if name in Params.PRESETS else Params.from_yaml(name)
             study.enqueue_trial(spec.optuna_values(params), user_attrs={ATTR_BASELINE: name},
                                 skip_if_exists=True)
-        study.set_user_attr("baselines_enqueued", True)
+        study.set_user_attr(ATTR_BASELINES_ENQUEUED, True)
     return study
+
+
+def _describe(study: optuna.Study, spec: StudySpec) -> None:
+    study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(), "file": spec.path})
+    study.set_user_attr(ATTR_PROVENANCE, provenance())
+    study.set_metric_names([o.metric for o in spec.objectives])
+    study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)  # last: it marks the set-up complete
 
 
 def stored_spec(study: optuna.Study) -> StudySpec:
@@ -149,16 +162,16 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     before = len(done_before)
     if before >= trials:
         log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): nothing to do")
-        return RunSummary(before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
+        return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
     existing = len(study.get_trials(deepcopy=False))
     seeds = session_seeds(spec, existing, workers)
     study.set_user_attr(f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}",
                         provenance(trials=trials, workers=workers, worker_seeds=seeds))
     _warm_environments(spec, log)
     if workers == 1:
-        _optimize(spec, study, trials, seeds[0], progress, start, before)
+        _optimize(spec, study, trials, seeds[0], log, progress, start, before)
     else:
-        _run_workers(spec, storage_url, study, trials, seeds, progress, start, before)
+        _run_workers(spec, storage_url, study, trials, seeds, log, progress, start, before)
     reap_dead_trials(study)
     return _summary(study, done_before, start)
 
@@ -174,45 +187,52 @@ def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
         f"{time.perf_counter() - t0:.1f} s")
 
 
-class _FailureLimit:
-    """Stop a worker after too many consecutive failed trials (a broken objective, not bad luck)."""
+class _Failures:
+    """One log line per failed trial; stop after `limit` failures in a row (a broken objective)."""
 
-    def __init__(self, limit: int) -> None:
-        self.limit, self.streak = limit, 0
+    def __init__(self, limit: int, log: Callable[[str], None]) -> None:
+        self.limit, self.log, self.streak = limit, log, 0
 
     def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
-        self.streak = self.streak + 1 if trial.state == TrialState.FAIL else 0
+        if trial.state != TrialState.FAIL:
+            self.streak = 0
+            return
+        self.streak += 1
+        self.log(f"trial {trial.number} failed: {trial.user_attrs.get(ATTR_FAIL, 'unknown reason')}")
         if self.streak >= self.limit:
+            self.log(f"{self.limit} trials failed in a row: this worker stops")
             study.stop()
 
 
 def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
-              progress: Callable[..., None] | None, start: float, before: int) -> None:
+              log: Callable[[str], None], progress: Callable[..., None] | None = None,
+              start: float = 0.0, before: int = 0) -> None:
     study.sampler = build_sampler(spec.sampler, seed)
     callbacks: list[Any] = [MaxTrialsCallback(trials, states=(TrialState.COMPLETE,)),
-                            _FailureLimit(MAX_FAILURES)]
+                            _Failures(MAX_FAILURES, log)]
     if progress is not None:
         callbacks.append(lambda s, _t: progress(s, start, before))
     if count(study, TrialState.COMPLETE) < trials:
         study.optimize(make_objective(spec, worker_id()), catch=(Exception,), callbacks=callbacks)
 
 
-def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: int) -> None:
+def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: int,
+                 log: Callable[[str], None]) -> None:
     """Entry point of a forked worker: its own storage connection and sampler."""
     storage = open_storage(storage_url)
     study = optuna.load_study(study_name=spec.name, storage=storage)
     try:
-        _optimize(spec, study, trials, seed, None, 0.0, 0)
+        _optimize(spec, study, trials, seed, log)
     except KeyboardInterrupt:
         sys.exit(130)
 
 
 def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, trials: int,
-                 seeds: list[int], progress: Callable[..., None] | None, start: float,
-                 before: int) -> None:
+                 seeds: list[int], log: Callable[[str], None],
+                 progress: Callable[..., None] | None, start: float, before: int) -> None:
     """K processes (fork: they inherit the built environments and the compiled kernel)."""
     ctx = multiprocessing.get_context("fork")
-    procs = [ctx.Process(target=_worker_main, args=(spec, storage_url, trials, seed),
+    procs = [ctx.Process(target=_worker_main, args=(spec, storage_url, trials, seed, log),
                          name=f"gw-tune-worker-{i}", daemon=False) for i, seed in enumerate(seeds)]
     for p in procs:
         p.start()
@@ -234,9 +254,9 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
 def _summary(study: optuna.Study, done_before: set[int], start: float) -> RunSummary:
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     new = [t for t in done if t.number not in done_before]
-    return RunSummary(complete=len(done), failed=count(study, TrialState.FAIL), new_complete=len(new),
-                      elapsed=time.perf_counter() - start,
-                      objective_time=sum(float(t.user_attrs.get("wall_time", 0.0)) for t in new))
+    return RunSummary(study=study, complete=len(done), failed=count(study, TrialState.FAIL),
+                      new_complete=len(new), elapsed=time.perf_counter() - start,
+                      objective_time=sum(float(t.user_attrs.get(ATTR_WALL, 0.0)) for t in new))
 
 
 def last_failure(study: optuna.Study) -> str | None:

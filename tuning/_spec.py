@@ -1,4 +1,4 @@
-"""Study files (YAML) parsed into typed, validated dataclasses; every key is documented in STUDIES.md."""
+"""Study files (YAML) parsed into typed, validated dataclasses; every key is documented in docs/studies.md."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ KEYS: dict[str, tuple[str, ...]] = {
     "sampler": ("name", "seed", "options"),
     "selection": ("rule", "margin"),
 }
-"""Every key a study file may hold, by section (STUDIES.md documents each; a test checks that)."""
+"""Every key a study file may hold, by section (docs/studies.md documents each; a test checks that)."""
 
 
 class ConfigError(ValueError):
@@ -81,7 +81,7 @@ class SamplerSpec:
 
 @dataclasses.dataclass(frozen=True)
 class SelectionSpec:
-    """How one trial is chosen from the feasible Pareto set (see STUDIES.md)."""
+    """How one trial is chosen from the feasible Pareto set (see docs/studies.md)."""
 
     rule: str = "mh-margin"
     margin: float = 0.05
@@ -315,7 +315,7 @@ def _parse_search(c: _Checker, data: Any, fixed: Params) -> tuple[ParamSpec, ...
 
 def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: list[str],
                 searched: list[str]) -> ParamSpec:
-    int_field = name in ("attentional_limit", "stm_capacity", "ltm_capacity")
+    int_field = name in Params.INTEGER_FIELDS
     if kind == "categorical":
         for extra in ("low", "high", "log", "step", "above", "max"):
             if extra in m:
@@ -323,6 +323,12 @@ def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: l
         choices = m.get("choices")
         if not isinstance(choices, list) or not choices:
             raise c.fail(f"{key}.choices", f"must be a non-empty list, got {choices!r}")
+        for choice in choices:
+            ok = (isinstance(choice, int) if int_field else isinstance(choice, (int, float))
+                  and math.isfinite(choice))
+            if isinstance(choice, bool) or not ok:
+                raise c.fail(f"{key}.choices", f"`{name}` takes {'integers' if int_field else 'numbers'}"
+                             f", got {choice!r}")
         return ParamSpec(name=name, type=kind, choices=tuple(choices))
     if "choices" in m:
         raise c.fail(f"{key}.choices", f"applies only to categorical parameters, not {kind}")
@@ -349,6 +355,8 @@ def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: l
         c.number(step, f"{key}.step")
         if step <= 0 or log:
             raise c.fail(f"{key}.step", "must be > 0 and cannot be combined with `log`")
+        if kind == "int" and not isinstance(step, int):
+            raise c.fail(f"{key}.step", f"must be an integer for an int parameter, got {step!r}")
     above = m.get("above")
     if above is not None:
         if above not in TUNABLE:

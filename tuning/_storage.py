@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import optuna
+import sqlalchemy.exc
 from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
@@ -26,19 +27,27 @@ def is_rdb(url: str) -> bool:
     return url.startswith(_RDB_PREFIXES)
 
 
-def open_storage(url: str | None) -> optuna.storages.BaseStorage:
-    """A storage for `url`: an RDB URL (heartbeat and retry on), else a journal file path."""
+def open_storage(url: str | None, *, create: bool = True) -> optuna.storages.BaseStorage:
+    """A storage for `url`: an RDB URL (heartbeat and retry on), else a journal file path.
+
+    With create=False (commands that only read) a journal or SQLite file must already exist.
+    """
     url = url or DEFAULT_STORAGE
+    if "://" in url and not is_rdb(url):
+        raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
+                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal file path")
+    if url.startswith("sqlite:///"):
+        file: Path | None = Path(url.removeprefix("sqlite:///"))
+    else:
+        file = None if is_rdb(url) else Path(url)
+    if file is not None and not create and not file.is_file():
+        raise LookupError(f"no storage at {file} (give --storage, or run a study first)")
     if is_rdb(url):
         return _rdb(url)
-    if "://" in url:
-        raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
-                         f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal file path")
-    path = Path(url)
-    if path.is_dir():
+    if file.is_dir():
         raise ConfigError(f"--storage {url!r}: is a directory; give a journal file path")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return JournalStorage(JournalFileBackend(str(path)))
+    file.parent.mkdir(parents=True, exist_ok=True)
+    return JournalStorage(JournalFileBackend(str(file)))
 
 
 def _rdb(url: str) -> RDBStorage:
@@ -50,7 +59,10 @@ def _rdb(url: str) -> RDBStorage:
                               grace_period=GRACE_PERIOD,
                               heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
                                   max_retry=MAX_RETRIES))
-        except Exception:  # noqa: BLE001 — concurrent CREATE TABLE; the next attempt sees the tables
+        except sqlalchemy.exc.OperationalError as exc:  # no server, wrong database or password
+            raise ConfigError(f"--storage {url!r}: cannot connect "
+                              f"({' '.join(str(exc.orig).split())[:200]})") from None
+        except sqlalchemy.exc.SQLAlchemyError:  # concurrent CREATE TABLE: the next try sees them
             if attempt == 4:
                 raise
             time.sleep(0.5 * (attempt + 1))

@@ -24,7 +24,9 @@ def contract_grid(seed: int, draw: int, side: int, magnitudes: int):
     grid = np.empty((side, side, magnitudes))
     for k in range(magnitudes):
         x = gaussian_filter(raw[:, :, k], sigma=3, mode="reflect")
-        grid[:, :, k] = -10 + 20 * ((x - x.min()) / (x.max() - x.min()))
+        layer = -10 + 2 * 10 * (x - x.min()) / (x.max() - x.min())  # as printed, left to right
+        layer[x == x.max()] = 10.0  # "each layer reaches exactly ±10"
+        grid[:, :, k] = layer
     pref_ids = rng.integers(0, 4, size=magnitudes)
     return grid, pref_ids, env_seed, agent_seed
 

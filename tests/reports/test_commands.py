@@ -136,3 +136,9 @@ def test_dashboard_serves_the_study(made):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+@pytest.mark.parametrize("port", ["0", "70000"])
+def test_dashboard_port_is_checked(made, cli, port):
+    code, out, err = cli("dashboard", "--study", made.name, "--storage", made.url, "--port", port)
+    assert code == 2 and "--port must be between 1 and 65535" in one_line_error(err) and out == ""

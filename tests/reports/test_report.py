@@ -15,7 +15,7 @@ from reports import choose, paper_table, published_table
 from reports._curves import alive_average
 from reports._hypervolume import hypervolume_2d, hypervolume_history
 from reports._validate import fresh_draws
-from tuning import feasible, runs_frame
+from tuning import evaluate, feasible, runs_frame
 from tuning._run import stored_spec
 from tuning._spec import SelectionSpec
 
@@ -56,6 +56,11 @@ def test_per_environment_tables(made):
     baseline = next(t for t in study.trials if t.user_attrs.get("baseline") == "paper-final")
     pd.testing.assert_frame_equal(read(made, "by_env_paper-final.csv"),
                                   paper_table(runs_frame(baseline)), check_dtype=False)
+    spec = stored_spec(study)
+    initial = evaluate(spec, Params.preset("initial").replace(iterations=spec.suite.iterations))[0]
+    pd.testing.assert_frame_equal(read(made, "by_env_initial.csv").drop(columns="MTI"),
+                                  paper_table(initial).drop(columns="MTI"),  # MTI is a timing
+                                  check_dtype=False)  # the paper's whole set, not the baseline trial
     published = read(made, "by_env_published_initial.csv")
     pd.testing.assert_frame_equal(published, published_table("initial"), check_dtype=False)
     assert published.iloc[-1]["ENV"] == "MEAN" and published.iloc[-1]["MH"] == pytest.approx(7.4239, abs=1e-3)

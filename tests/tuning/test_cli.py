@@ -122,3 +122,44 @@ def test_progress_on_stderr(write_study, journal, cli):
     rc, out, err = cli("--study", write_study(), "--trials", 3, "--storage", journal)
     assert rc == 0 and "3/3 complete" in err and "trials/s" in err and "ETA" in err
     assert "journal file" in err and "Error" not in err
+
+
+def test_failed_trials_are_one_line_each(write_study, journal, cli):
+    """Suggestions the agent refuses fail their trial with one line each; the study goes on."""
+    search = {"tau_c": {"type": "float", "low": 2.5, "high": 4.0},
+              "beta_l": {"type": "categorical", "choices": [1.0, 4.0]},
+              "beta_s": {"type": "categorical", "choices": [0.5, 1.5]}}
+    path = write_study(search=search, baselines=[], sampler={"name": "random", "seed": 1})
+    rc, out, err = cli("--study", path, "--trials", 4, "--storage", journal)
+    assert rc == 0 and "4 complete" in out
+    failures = [line for line in err.splitlines() if " failed: " in line and line.startswith("trial ")]
+    assert failures and all("beta_s < beta_l" in line for line in failures)
+    assert "Traceback" not in err
+
+
+def test_reading_commands_do_not_create_a_storage(cli, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    missing = tmp_path / "typo.journal"
+    for args in (["studies", "--storage", missing], ["show", "--study", "x", "--storage", missing],
+                 ["studies"], ["report", "--study", "x", "--storage", f"sqlite:///{tmp_path}/no.db"]):
+        rc, _, err = cli(*args)
+        assert rc == 1 and "no storage at" in one_line_error(err)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unreachable_database_is_a_config_error(write_study, cli):
+    rc, _, err = cli("--study", write_study(), "--storage",
+                     "postgresql+psycopg2://nobody@127.0.0.1:5432/no_such_database")
+    assert rc == 2 and "cannot connect" in one_line_error(err)
+
+
+def test_study_created_but_never_described_is_completed(write_study, journal, cli):
+    """A creator killed between create_study and its attrs leaves a bare study: finish it."""
+    import optuna
+
+    path = write_study()
+    name = yaml.safe_load(path.read_text())["name"]
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(journal))
+    optuna.create_study(study_name=name, storage=storage, directions=["maximize", "minimize"])
+    rc, out, err = cli("--study", path, "--trials", 3, "--storage", journal, "-q")
+    assert rc == 0 and "3 complete" in out, err
