@@ -389,17 +389,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_format(p)
     _add_common(p)
 
-    p = sub.add_parser("report", help=cmd_report.__doc__, description=cmd_report.__doc__)
-    _add_study(p)
-    _add_storage(p)
-    _add_trial(p)
+    p = _stored_study_parser(sub, "report", cmd_report)
     p.add_argument("--out", metavar="DIR", help="report directory (default: runs/STUDY/report)")
     _add_common(p)
 
-    p = sub.add_parser("validate", help=cmd_validate.__doc__, description=cmd_validate.__doc__)
-    _add_study(p)
-    _add_storage(p)
-    _add_trial(p)
+    p = _stored_study_parser(sub, "validate", cmd_validate)
     p.add_argument("--draws", type=int, default=5, metavar="D",
                    help="fresh draws of the environments (default: 5, as the paper's results_eval)")
     p.add_argument("--seed", type=int, metavar="S",
@@ -408,10 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output format (default: table)")
     _add_common(p)
 
-    p = sub.add_parser("export", help=cmd_export.__doc__, description=cmd_export.__doc__)
-    _add_study(p)
-    _add_storage(p)
-    _add_trial(p)
+    p = _stored_study_parser(sub, "export", cmd_export)
     p.add_argument("-o", "--output", required=True, metavar="FILE.yaml",
                    help="where to write the parameter file (- for stdout)")
     _add_common(p)
@@ -424,9 +415,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _add_trial(parser: argparse.ArgumentParser) -> None:
+def _stored_study_parser(sub, name: str, func: Command) -> argparse.ArgumentParser:
+    """A subcommand on one stored study and its chosen trial: --study, --storage, --trial."""
+    parser = sub.add_parser(name, help=func.__doc__, description=func.__doc__)
+    _add_study(parser)
+    _add_storage(parser)
     parser.add_argument("--trial", type=int, metavar="N",
                         help="use trial N instead of the study's selection rule")
+    return parser
 
 
 def _add_study(parser: argparse.ArgumentParser) -> None:

@@ -13,6 +13,7 @@ from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrial
 from optuna.storages.journal import JournalFileBackend
 from optuna.trial import TrialState
 
+from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WORKER
 from tuning._spec import ConfigError
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
@@ -20,6 +21,8 @@ DEFAULT_STORAGE = "runs/gw-tune.journal"
 HEARTBEAT_INTERVAL = 5  # seconds, RDB storages only
 GRACE_PERIOD = 20
 MAX_RETRIES = 3
+ATTR_RETRIES = "retries"  # how often a dead worker's trial has been enqueued again
+ATTR_RETRY_OF = "retry_of"  # the number of the trial it repeats
 _RDB_PREFIXES = ("sqlite:", "postgresql", "mysql", "oracle", "mssql")
 
 
@@ -115,7 +118,7 @@ def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[
     reaped = []
     now = time.time()
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
-        worker = trial.user_attrs.get("worker")
+        worker = trial.user_attrs.get(ATTR_WORKER)
         if worker is not None:
             dead = not _alive(worker)
         else:
@@ -125,14 +128,14 @@ def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[
             continue
         try:
             study._storage.set_trial_user_attr(  # noqa: SLF001 — no public API for a running trial
-                trial._trial_id, "fail_reason", f"worker {worker or '?'} died while running the trial")
+                trial._trial_id, ATTR_FAIL, f"worker {worker or '?'} died while running the trial")
             study.tell(trial.number, state=TrialState.FAIL)
         except (RuntimeError, ValueError):
             continue  # finished meanwhile
-        retries = int(trial.user_attrs.get("retries", 0))
+        retries = int(trial.user_attrs.get(ATTR_RETRIES, 0))
         if retries < MAX_RETRIES:
-            attrs = {k: v for k, v in trial.user_attrs.items() if k in ("baseline",)}
-            study.enqueue_trial(trial.params, user_attrs={**attrs, "retries": retries + 1,
-                                                          "retry_of": trial.number})
+            attrs = {k: v for k, v in trial.user_attrs.items() if k == ATTR_BASELINE}
+            study.enqueue_trial(trial.params, user_attrs={**attrs, ATTR_RETRIES: retries + 1,
+                                                          ATTR_RETRY_OF: trial.number})
         reaped.append(trial.number)
     return reaped
