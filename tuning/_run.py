@@ -244,11 +244,16 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
                 reap_dead_trials(study)
             if progress is not None:
                 progress(study, start, before)
+    except KeyboardInterrupt:  # Ctrl-C reached the workers too: let them finish their trial
+        for p in procs:
+            p.join(timeout=5)
+        raise
     finally:
         for p in procs:
             if p.is_alive():
                 p.terminate()
             p.join()
+        reap_dead_trials(study)  # a worker stopped mid-trial leaves nothing RUNNING
 
 
 def _summary(study: optuna.Study, done_before: set[int], start: float) -> RunSummary:

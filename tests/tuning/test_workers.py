@@ -102,3 +102,27 @@ def test_three_workers(where, write_study, tmp_path, request):
                     optuna.storages.journal.JournalFileBackend(url))).user_attrs.items()
                 if k.startswith("session:")]
     assert len(sessions) == 1 and len(sessions[0]["worker_seeds"]) == 3
+
+
+def test_ctrl_c_with_workers_then_resume(write_study, tmp_path):
+    """SIGINT to the process group (what Ctrl-C does): exit 130, one line, nothing left RUNNING."""
+    spec = load_study(str(write_study(suite=SLOWER)))
+    url = str(tmp_path / "int.journal")
+    args = ["--study", spec.path, "--trials", 14, "--workers", 2, "--storage", url, "-q"]
+    proc = gw_tune_subprocess(*args, cwd=tmp_path, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while sum(t.state == TrialState.COMPLETE for t in trials_of(url, spec.name)) < 4:
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130
+    assert err.strip().splitlines()[-1].startswith("Error: interrupted") and "Traceback" not in err
+    states = Counter(t.state for t in trials_of(url, spec.name))
+    assert states[TrialState.RUNNING] == 0 and states[TrialState.COMPLETE] < 14
+
+    proc = gw_tune_subprocess(*args, cwd=tmp_path)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    states = Counter(t.state for t in trials_of(url, spec.name))
+    assert 14 <= states[TrialState.COMPLETE] <= 15 and states[TrialState.RUNNING] == 0
