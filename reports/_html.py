@@ -23,7 +23,7 @@ table.data th, table.data td { padding: .2rem .55rem; border-bottom: 1px solid #
 table.data th { background: #f2f2f2; position: sticky; top: 0; }
 table.data td:first-child, table.data th:first-child { text-align: left; }
 table.data tr.chosen td { background: #fde0dd; font-weight: 600; }
-table.kv td { text-align: left; white-space: normal; } table.kv td:first-child { width: 9rem; }
+table.kv td, table.kv th { text-align: left; white-space: normal; } table.kv td:first-child { width: 9rem; }
 .grid { display: grid; grid-template-columns: repeat(auto-fit, minmax(480px, 1fr)); gap: 0 1.5rem; }
 """
 

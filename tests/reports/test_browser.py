@@ -72,5 +72,5 @@ def test_report_renders_in_chromium(made, browser, tmp_path):
     assert png_pixels_vary(shot)
     keep = os.environ.get("GW_TUNE_SCREENSHOT")
     if keep:
-        browser.set_window_size(1366, 1400)
+        browser.set_window_size(1366, 2400)
         Path(keep).write_bytes(browser.get_screenshot_as_png())
