@@ -84,11 +84,7 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
         # 5. Raw scores.
         g = [W[ATT] * a[j] + W[STM] * s[j] + W[LTM] * l[j] for j in range(len(selected))]
         # 6. Rectify [A11].
-        if any(x > 0 for x in g):
-            g = [max(x, 0.0) for x in g]
-        else:
-            low = min(g)
-            g = [x - low + 1e-9 for x in g]
+        g = _rectify(g)
         # 7. f_h by regime.
         g = _feeling(g, regime)
         # 8. Conscious decision: sample j* with probability g / Σg [A12].
@@ -104,13 +100,9 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
         dead = h < p.tau_d
         # 12. Memories, each with its own threshold [A13-A15].
         if abs(f) > p.beta_s:
-            _upsert(stm, (i_star, f, t))
-            if len(stm) > p.stm_capacity:
-                stm.pop(0)
+            _remember_short(stm, (i_star, f, t), p.stm_capacity)
         if abs(f) > p.beta_l:
-            _upsert(ltm, (i_star, f, t))
-            if len(ltm) > p.ltm_capacity:
-                ltm.pop(min(range(len(ltm)), key=lambda n: (abs(ltm[n][1]), ltm[n][2])))
+            _remember_long(ltm, (i_star, f, t), p.ltm_capacity)
         # 13. Attention learning on the executed tuple.
         if regime == CRITICAL:
             r = min(max(1.0 - (h_pre - p.tau_d) / (p.tau_c - p.tau_d), 0.0), 1.0)
@@ -189,6 +181,14 @@ def _recall(memory: list[tuple[int, float, int]], key: int) -> float:
     return 0.0
 
 
+def _rectify(g: list[float]) -> list[float]:
+    """Keep positive scores (negatives to 0); if none is positive, shift so the lowest is 1e−9."""
+    if any(x > 0 for x in g):
+        return [max(x, 0.0) for x in g]
+    low = min(g)
+    return [x - low + 1e-9 for x in g]
+
+
 def _feeling(g: list[float], regime: int) -> list[float]:
     """f_h: good unchanged; risk best ×2, worst ×0.5; critical best 1, rest 0 (first wins ties)."""
     if regime == GOOD:
@@ -212,6 +212,22 @@ def _upsert(memory: list[tuple[int, float, int]], belief: tuple[int, float, int]
     """Drop a belief with the same key, append the new one [A14]."""
     memory[:] = [b for b in memory if b[0] != belief[0]]
     memory.append(belief)
+
+
+def _remember_short(stm: list[tuple[int, float, int]], belief: tuple[int, float, int],
+                    capacity: int) -> None:
+    """STM: upsert, then evict the oldest beyond capacity (FIFO)."""
+    _upsert(stm, belief)
+    if len(stm) > capacity:
+        stm.pop(0)
+
+
+def _remember_long(ltm: list[tuple[int, float, int]], belief: tuple[int, float, int],
+                   capacity: int) -> None:
+    """LTM: upsert, then evict the least relevant (smallest |f|, oldest first) — maybe the new one."""
+    _upsert(ltm, belief)
+    if len(ltm) > capacity:
+        ltm.pop(min(range(len(ltm)), key=lambda n: (abs(ltm[n][1]), ltm[n][2])))
 
 
 def _learn_attention(w: list[float], executed: int, delta: float) -> list[float]:

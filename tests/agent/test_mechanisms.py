@@ -430,3 +430,37 @@ def test_kernel_top_attention_draws_like_the_reference(valid, limit):
         n = kernel._top_attention(np.array(w), np.array(valid), m, limit, rng, selected)
         compiled.append(list(selected[:n]))
     assert compiled == draws(ref._top_attention, w, valid, m, limit, 13, 200)
+
+
+# ------------------------------------------------ reference helpers: rectify and the two memories
+
+from agent._reference import _rectify, _remember_long, _remember_short  # noqa: E402
+
+
+def test_rectify_keeps_positives_and_zeroes_negatives():
+    assert _rectify([0.5, -0.2, 0.0]) == [0.5, 0.0, 0.0]
+
+
+def test_rectify_shifts_when_nothing_is_positive():
+    assert _rectify([-0.5, -0.2]) == pytest.approx([1e-9, 0.3 + 1e-9])
+    assert _rectify([0.0, 0.0]) == [1e-9, 1e-9]
+
+
+def test_short_term_memory_is_fifo_with_upsert():
+    stm = []
+    for key, f, t in [(1, 3.0, 1), (2, -3.0, 2), (3, 2.5, 3)]:
+        _remember_short(stm, (key, f, t), capacity=3)
+    _remember_short(stm, (1, -4.0, 4), capacity=3)  # same key: replaced and moved to the end
+    assert [b[0] for b in stm] == [2, 3, 1] and stm[-1] == (1, -4.0, 4)
+    _remember_short(stm, (4, 3.0, 5), capacity=3)  # over capacity: the oldest (key 2) goes
+    assert [b[0] for b in stm] == [3, 1, 4]
+
+
+def test_long_term_memory_evicts_least_relevant_oldest_first():
+    ltm = []
+    _remember_long(ltm, (1, 4.5, 1), capacity=2)
+    _remember_long(ltm, (2, -4.2, 2), capacity=2)
+    _remember_long(ltm, (3, 4.2, 3), capacity=2)  # |f| ties 4.2: the older (key 2) goes
+    assert [b[0] for b in ltm] == [1, 3]
+    _remember_long(ltm, (4, 4.1, 4), capacity=2)  # the new belief is the least relevant: it goes
+    assert [b[0] for b in ltm] == [1, 3]
