@@ -108,7 +108,7 @@ def test_ctrl_c_with_workers_then_resume(write_study, tmp_path):
     """SIGINT to the process group (what Ctrl-C does): exit 130, one line, nothing left RUNNING."""
     spec = load_study(str(write_study(suite=SLOWER)))
     url = str(tmp_path / "int.journal")
-    args = ["--study", spec.path, "--trials", 14, "--workers", 2, "--storage", url, "-q"]
+    args = ["--study", spec.path, "--trials", 60, "--workers", 2, "--storage", url, "-q"]
     proc = gw_tune_subprocess(*args, cwd=tmp_path, start_new_session=True)
     deadline = time.monotonic() + 120
     while sum(t.state == TrialState.COMPLETE for t in trials_of(url, spec.name)) < 4:
@@ -119,10 +119,10 @@ def test_ctrl_c_with_workers_then_resume(write_study, tmp_path):
     assert proc.returncode == 130
     assert err.strip().splitlines()[-1].startswith("Error: interrupted") and "Traceback" not in err
     states = Counter(t.state for t in trials_of(url, spec.name))
-    assert states[TrialState.RUNNING] == 0 and states[TrialState.COMPLETE] < 14
+    assert states[TrialState.RUNNING] == 0 and states[TrialState.COMPLETE] < 60
 
     proc = gw_tune_subprocess(*args, cwd=tmp_path)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     states = Counter(t.state for t in trials_of(url, spec.name))
-    assert 14 <= states[TrialState.COMPLETE] <= 15 and states[TrialState.RUNNING] == 0
+    assert 60 <= states[TrialState.COMPLETE] <= 61 and states[TrialState.RUNNING] == 0
