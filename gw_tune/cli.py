@@ -7,6 +7,7 @@ Data goes to stdout, progress and logs to stderr. Exit codes: 0 success, 1 runti
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import sys
 import time
@@ -67,7 +68,11 @@ def _env_list(text: str | None) -> tuple[str, ...]:
 
 @command
 def cmd_simulate(args: argparse.Namespace) -> int:
-    """Run a parameter set on the nine-environment suite and print the paper's table."""
+    """Run a parameter set on the nine-environment suite and print the paper's table.
+
+    table: one row per environment (means over the draws; deaths counted) and a MEAN row;
+    csv and json: one row per (draw, environment) run.
+    """
     from agent import SUITE_COLUMNS, run_suite
     from reports import paper_table
 
@@ -350,8 +355,12 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 # ----------------------------------------------------------------------------- parser
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="gw-tune", description=__doc__.split("\n\n")[0],
-                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = _Parser(prog="gw-tune", formatter_class=argparse.RawDescriptionHelpFormatter,
+                     description="Tune and track the global-workspace agent of Garrido-Merchán, "
+                                 "Molina and Mendoza (2020).\nWithout a COMMAND it runs a study: "
+                                 "gw-tune --study final --trials 200",
+                     epilog="Exit codes: 0 success, 1 runtime error, 2 usage or configuration "
+                            "error.\nEach COMMAND has its own --help.")
     parser.add_argument("--version", action="version", version=f"gw-tune {__version__}")
     parser.add_argument("--study", metavar="NAME|FILE.yaml",
                         help="run this study: a shipped name (final, smoke, …) or a YAML file")
@@ -363,7 +372,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
-    p = sub.add_parser("simulate", help=cmd_simulate.__doc__, description=cmd_simulate.__doc__)
+    p = sub.add_parser("simulate", help=cmd_simulate.__doc__.split("\n")[0],
+                       description=inspect.cleandoc(cmd_simulate.__doc__),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--params", default="initial", metavar="PRESET|FILE.yaml",
                    help="initial, paper-final, paper-final-literal or a parameter YAML file "
                         "(default: initial)")
