@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-PREFERENCES: tuple[str, ...] = ("abs_sin", "abs_cos", "sin", "neg_sin")
-"""Names by preference id."""
-
-
 def abs_sin(x: np.ndarray) -> np.ndarray:
     """Likes extremes."""
     return np.abs(10 * np.sin(x / 10 * np.pi / 2))
@@ -29,6 +25,8 @@ def neg_sin(x: np.ndarray) -> np.ndarray:
 
 
 _BY_ID = (abs_sin, abs_cos, sin, neg_sin)
+PREFERENCES: tuple[str, ...] = tuple(f.__name__ for f in _BY_ID)
+"""Names by preference id (MODEL.md §1.4: 0 abs_sin, 1 abs_cos, 2 sin, 3 neg_sin)."""
 
 
 def preference_values(grid: np.ndarray, pref_ids: np.ndarray) -> np.ndarray:

@@ -44,8 +44,8 @@ def main() -> None:
     for label, name in (("m5", "ES100M5"), ("m100", "ES100M100")):
         env = make_environment(name, seed=0)
         simulate(env, immortal, seed=0, iterations=100)  # warm-up
-        seconds = best_of(args.repeat, lambda: simulate(env, immortal, seed=1,
-                                                        iterations=args.iterations))
+        seconds = best_of(args.repeat, lambda env=env: simulate(env, immortal, seed=1,
+                                                                iterations=args.iterations))
         figures[f"steps_per_s_{label}"] = args.iterations / seconds
     figures["cost_ratio_m100_m5"] = figures["steps_per_s_m5"] / figures["steps_per_s_m100"]
 

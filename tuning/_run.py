@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import multiprocessing
-import sys
+import signal
+import threading
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -168,12 +170,37 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     study.set_user_attr(f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}",
                         provenance(trials=trials, workers=workers, worker_seeds=seeds))
     _warm_environments(spec, log)
-    if workers == 1:
-        _optimize(spec, study, trials, seeds[0], log, progress, start, before)
-    else:
-        _run_workers(spec, storage_url, study, trials, seeds, log, progress, start, before)
+    stop = multiprocessing.get_context("fork").Event()
+    with _graceful_interrupt(stop, log):
+        if workers == 1:
+            _optimize(spec, study, trials, seeds[0], log, stop, progress, start, before)
+        else:
+            _run_workers(spec, storage_url, study, trials, seeds, log, stop, progress, start,
+                         before)
     reap_dead_trials(study)
+    if stop.is_set():
+        raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
     return _summary(study, done_before, start)
+
+
+@contextlib.contextmanager
+def _graceful_interrupt(stop: Any, log: Callable[[str], None]) -> Iterator[None]:
+    """First Ctrl-C: set `stop`, so every worker finishes its trial and stops; a second one
+    interrupts at once (what is left RUNNING is failed on the way out)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def first(_signum, _frame) -> None:
+        stop.set()
+        log("interrupted: finishing the running trials (Ctrl-C again to stop at once)")
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+    previous = signal.signal(signal.SIGINT, first)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
@@ -205,34 +232,36 @@ class _Failures:
 
 
 def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
-              log: Callable[[str], None], progress: Callable[..., None] | None = None,
+              log: Callable[[str], None], stop: Any, progress: Callable[..., None] | None = None,
               start: float = 0.0, before: int = 0) -> None:
     study.sampler = build_sampler(spec.sampler, seed)
     callbacks: list[Any] = [MaxTrialsCallback(trials, states=(TrialState.COMPLETE,)),
-                            _Failures(MAX_FAILURES, log)]
+                            _Failures(MAX_FAILURES, log),
+                            lambda s, _t: s.stop() if stop.is_set() else None]
     if progress is not None:
         callbacks.append(lambda s, _t: progress(s, start, before))
-    if count(study, TrialState.COMPLETE) < trials:
+    if count(study, TrialState.COMPLETE) < trials and not stop.is_set():
         study.optimize(make_objective(spec, worker_id()), catch=(Exception,), callbacks=callbacks)
 
 
 def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: int,
-                 log: Callable[[str], None]) -> None:
-    """Entry point of a forked worker: its own storage connection and sampler."""
+                 log: Callable[[str], None], stop: Any) -> None:
+    """Entry point of a forked worker: its own storage connection and sampler.
+
+    Ctrl-C reaches the whole process group; the parent alone handles it (through `stop`).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     storage = open_storage(storage_url)
     study = optuna.load_study(study_name=spec.name, storage=storage)
-    try:
-        _optimize(spec, study, trials, seed, log)
-    except KeyboardInterrupt:
-        sys.exit(130)
+    _optimize(spec, study, trials, seed, log, stop)
 
 
 def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, trials: int,
-                 seeds: list[int], log: Callable[[str], None],
+                 seeds: list[int], log: Callable[[str], None], stop: Any,
                  progress: Callable[..., None] | None, start: float, before: int) -> None:
     """K processes (fork: they inherit the built environments and the compiled kernel)."""
     ctx = multiprocessing.get_context("fork")
-    procs = [ctx.Process(target=_worker_main, args=(spec, storage_url, trials, seed, log),
+    procs = [ctx.Process(target=_worker_main, args=(spec, storage_url, trials, seed, log, stop),
                          name=f"gw-tune-worker-{i}", daemon=False) for i, seed in enumerate(seeds)]
     for p in procs:
         p.start()
@@ -244,11 +273,7 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
                 reap_dead_trials(study)
             if progress is not None:
                 progress(study, start, before)
-    except KeyboardInterrupt:  # Ctrl-C reached the workers too: let them finish their trial
-        for p in procs:
-            p.join(timeout=5)
-        raise
-    finally:
+    finally:  # normally every worker has stopped by itself; after a second Ctrl-C, not
         for p in procs:
             if p.is_alive():
                 p.terminate()

@@ -8,7 +8,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
-from optuna.trial import TrialState
 
 from agent import METRICS, Params
 from reports import choose, paper_table, published_table
@@ -35,7 +34,7 @@ def test_trials_table(made):
         assert column in table.columns
     for t, row in zip(study.trials, table.itertuples()):
         assert row.MH == pytest.approx(t.values[0], rel=1e-12)
-        assert getattr(row, "feasible") == feasible(t)
+        assert row.feasible == feasible(t)
 
 
 def test_pareto_table_is_best_trials_with_the_chosen_marked(made):

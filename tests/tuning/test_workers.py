@@ -104,11 +104,13 @@ def test_three_workers(where, write_study, tmp_path, request):
     assert len(sessions) == 1 and len(sessions[0]["worker_seeds"]) == 3
 
 
-def test_ctrl_c_with_workers_then_resume(write_study, tmp_path):
-    """SIGINT to the process group (what Ctrl-C does): exit 130, one line, nothing left RUNNING."""
+@pytest.mark.parametrize("workers", [1, 2])
+def test_ctrl_c_then_resume(workers, write_study, tmp_path):
+    """SIGINT to the process group (what Ctrl-C does): the running trials finish, exit 130 with
+    one line, nothing left RUNNING or failed; the same command then completes the study."""
     spec = load_study(str(write_study(suite=SLOWER)))
     url = str(tmp_path / "int.journal")
-    args = ["--study", spec.path, "--trials", 60, "--workers", 2, "--storage", url, "-q"]
+    args = ["--study", spec.path, "--trials", 60, "--workers", workers, "--storage", url, "-q"]
     proc = gw_tune_subprocess(*args, cwd=tmp_path, start_new_session=True)
     deadline = time.monotonic() + 120
     while sum(t.state == TrialState.COMPLETE for t in trials_of(url, spec.name)) < 4:
@@ -117,9 +119,10 @@ def test_ctrl_c_with_workers_then_resume(write_study, tmp_path):
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
-    assert err.strip().splitlines()[-1].startswith("Error: interrupted") and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith("Error: interrupted") and "Traceback" not in err, err
     states = Counter(t.state for t in trials_of(url, spec.name))
-    assert states[TrialState.RUNNING] == 0 and states[TrialState.COMPLETE] < 60
+    assert states[TrialState.RUNNING] == 0 and states[TrialState.FAIL] == 0
+    assert states[TrialState.COMPLETE] < 60
 
     proc = gw_tune_subprocess(*args, cwd=tmp_path)
     out, err = proc.communicate(timeout=300)
