@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
-import functools
 import numbers
+import os
 import re
+import threading
+from collections import OrderedDict
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from scipy.ndimage import gaussian_filter
@@ -92,7 +96,17 @@ def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
     for label, value in (("seed", seed), ("draw", draw)):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
             raise ValueError(f"`{label}` must be a non-negative integer, got {value!r}")
-    return _cached(name, int(seed), int(draw))
+    key = (name, int(seed), int(draw))
+    with _LOCK:
+        if key in _CACHE:
+            _CACHE.move_to_end(key)
+            return _CACHE[key]
+    env = build_environment(*key)
+    with _LOCK:
+        env = _CACHE.setdefault(key, env)
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)  # the least recently used
+    return env
 
 
 def build_environment(name: str, seed: int, draw: int) -> Environment:
@@ -107,4 +121,26 @@ def build_environment(name: str, seed: int, draw: int) -> Environment:
                        seed=seed, draw=draw, env_seed=env_seed, agent_seed=agent_seed)
 
 
-_cached = functools.lru_cache(maxsize=256)(build_environment)  # ~28 draws (~100 MB each)
+CACHE_SIZE = 256
+"""Environments kept per process: about 28 draws of the suite (~100 MB each)."""
+_CACHE: OrderedDict[tuple[str, int, int], Environment] = OrderedDict()
+_LOCK = threading.Lock()
+
+
+def clear_cache() -> None:
+    with _LOCK:
+        _CACHE.clear()
+
+
+def prepare_environments(names: Sequence[str], *, seed: int, draws: Iterable[int]) -> None:
+    """Build (into the cache) the environments of `names` × `draws` not built yet, on all cores.
+
+    NumPy's generator, SciPy's filter and the sines release the GIL, so threads suffice; each
+    environment depends only on its own seeds, so the order of building changes nothing.
+    """
+    with _LOCK:
+        jobs = [(n, d) for d in draws for n in names if (n, seed, d) not in _CACHE]
+    if len(jobs) < 2:
+        return
+    with ThreadPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as pool:
+        list(pool.map(lambda job: make_environment(job[0], seed=seed, draw=job[1]), jobs))

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from agent._environment import SUITE, make_environment
+from agent._environment import SUITE, make_environment, prepare_environments
 from agent._params import Params
 from agent._simulate import METRICS, simulate
 
@@ -26,6 +26,7 @@ def run_suite(params: Params, *, iterations: int, draws: int, seed: int = 0,
         raise ValueError(f"`draws` must be an integer >= 1, got {draws!r}")
     rows = []
     for draw in range(first_draw, first_draw + draws):
+        prepare_environments(envs, seed=seed, draws=[draw])  # a draw at a time: fits any cache
         for name in envs:
             env = make_environment(name, seed=seed, draw=draw)
             result = simulate(env, params, seed=env.agent_seed, iterations=iterations)

@@ -15,12 +15,12 @@ import tempfile
 import time
 from pathlib import Path
 
-from agent._environment import _cached
+from agent._environment import clear_cache
 from tuning import load_study, run_study
 
 
 def measure(study: str, trials: int, workers: int, storage: str) -> dict[str, float]:
-    _cached.cache_clear()  # every run builds its environments, as a fresh process would
+    clear_cache()  # every run builds its environments, as a fresh process would
     spec = load_study(study)
     with tempfile.TemporaryDirectory() as tmp:
         url = f"sqlite:///{Path(tmp) / 's.db'}" if storage == "sqlite" else str(Path(tmp) / "s.journal")

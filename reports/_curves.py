@@ -8,11 +8,13 @@ import numpy as np
 import pandas as pd
 
 from agent import Params, make_environment, simulate
+from agent._environment import prepare_environments
 from tuning._spec import StudySpec
 
 
 def record_series(spec: StudySpec, params: Params) -> list[tuple[np.ndarray, np.ndarray]]:
     """(happiness, WG) series of every run of the study's suite (same seeds as its trials)."""
+    prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))
     out = []
     for draw in range(spec.suite.draws):
         for name in spec.suite.envs:

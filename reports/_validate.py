@@ -9,6 +9,7 @@ import pandas as pd
 from scipy import stats
 
 from agent import METRICS, Params, run_suite
+from agent._environment import prepare_environments
 from reports._data import PAPER_SETS, paper_set
 from tuning._spec import StudySpec
 
@@ -36,6 +37,7 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = 5, seed: int | Non
     if draws < 2:
         raise ValueError(f"--draws must be >= 2 for a confidence interval, got {draws}")
     seed, first = fresh_draws(spec, draws, seed)
+    prepare_environments(spec.suite.envs, seed=seed, draws=range(first, first + draws))
     sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}
     frames = []
     for name, params in sets.items():

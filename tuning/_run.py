@@ -17,7 +17,8 @@ import optuna
 from optuna.study import MaxTrialsCallback
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import Params, make_environment
+from agent import Params
+from agent._environment import prepare_environments
 from agent._kernel import warm_up
 from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL, make_objective
 from tuning._provenance import provenance
@@ -206,9 +207,7 @@ def _graceful_interrupt(stop: Any, log: Callable[[str], None]) -> Iterator[None]
 def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
     """Build every environment once here, so forked workers share them (copy-on-write)."""
     t0 = time.perf_counter()
-    for draw in range(spec.suite.draws):
-        for name in spec.suite.envs:
-            make_environment(name, seed=spec.suite.seed, draw=draw)
+    prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))
     warm_up()
     log(f"built {spec.suite.draws * len(spec.suite.envs)} environments in "
         f"{time.perf_counter() - t0:.1f} s")

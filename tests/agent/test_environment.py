@@ -154,3 +154,28 @@ def test_unknown_name_is_refused_with_a_suggestion(name, suggestion):
 def test_bad_seed_or_draw_is_refused(seed, draw):
     with pytest.raises(ValueError, match="non-negative integer"):
         make_environment("ES20M5", seed=seed, draw=draw)
+
+
+def test_cache_keeps_the_most_recent_and_defaults_count_as_draw_zero(monkeypatch):
+    from agent import _environment
+
+    monkeypatch.setattr(_environment, "CACHE_SIZE", 2)
+    _environment.clear_cache()
+    a = make_environment("ES20M5", seed=9)
+    assert make_environment("ES20M5", seed=9, draw=0) is a  # one entry, however it is named
+    make_environment("ES20M20", seed=9)
+    make_environment("ES20M5", seed=9)  # touched: now the most recent
+    make_environment("ES20M100", seed=9)  # evicts ES20M20, the least recently used
+    assert make_environment("ES20M5", seed=9) is a
+    assert len(_environment._CACHE) == 2 and ("ES20M20", 9, 0) not in _environment._CACHE
+
+
+def test_prepared_environments_equal_one_by_one_builds():
+    from agent._environment import clear_cache, prepare_environments
+
+    clear_cache()
+    prepare_environments(SUITE[:3], seed=12, draws=[0, 1])  # on several threads
+    for name in SUITE[:3]:
+        for draw in (0, 1):
+            fresh = build_environment(name, 12, draw)
+            assert np.array_equal(make_environment(name, seed=12, draw=draw).grid, fresh.grid)
