@@ -147,7 +147,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"{spec.path}: {exc}") from None
     _log(args, f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in "
                f"{describe(args.storage)}")
-    progress = None if args.quiet else Progress(args.trials)
+    wanted = args.trials if spec.search else 1
+    if wanted < args.trials:
+        _log(args, f"study `{spec.name}` searches nothing: one trial is all it needs")
+    progress = None if args.quiet else Progress(wanted)
     try:
         result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=args.workers,
                            log=lambda m: _log(args, m), progress=progress)
@@ -166,7 +169,6 @@ def cmd_run(args: argparse.Namespace) -> int:
                f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")
     print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed; "
           f"stored in {describe(args.storage)}")
-    wanted = 1 if not spec.search else args.trials
     if result.complete < wanted:
         raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
                            f"last failure: {last_failure(result.study)}")
