@@ -1,0 +1,129 @@
+"""Commands on a stored study's chosen trial: `report`, `validate`, `export`, `dashboard`."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from gw_tune._base import UsageError, command, log, read_storage
+
+
+def _stored(args: argparse.Namespace):
+    """(study, its stored spec, the chosen trial) for report, validate and export."""
+    from reports import choose
+    from tuning import StudyNotFound, load
+    from tuning._run import stored_spec
+
+    try:
+        study = load(read_storage(args), args.study)
+    except StudyNotFound as exc:
+        raise RuntimeError(exc.args[0]) from None
+    try:
+        spec = stored_spec(study)
+    except ValueError as exc:
+        raise RuntimeError(str(exc)) from None
+    return study, spec, choose(study, spec.selection, args.trial)
+
+
+@command
+def cmd_report(args: argparse.Namespace) -> int:
+    """Write a study's report directory (CSV tables, PNG plots, index.html) and print its path."""
+    from reports._report import write_report
+
+    study, spec, chosen = _stored(args)
+    out = Path(args.out) if args.out else Path("runs") / study.study_name / "report"
+    log(args, f"report on study `{study.study_name}`, chosen trial {chosen.number}, into {out}")
+    try:
+        report = write_report(study, spec, chosen, out, trial_override=args.trial,
+                              log=lambda m: log(args, m))
+    except OSError as exc:
+        raise RuntimeError(f"cannot write the report to {out}: {exc.strerror or exc}") from None
+    for note in report.notes:
+        log(args, f"note: {note}")
+    print((report.directory / "index.html").resolve())
+    return 0
+
+
+@command
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Re-run the chosen set and the paper's sets on fresh draws the study never used."""
+    import pandas as pd
+
+    from agent import Params
+    from reports._validate import validate
+    from tuning._objective import ATTR_PARAMS
+
+    if args.draws < 2:
+        raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
+    study, spec, chosen = _stored(args)
+    result = validate(spec, Params(**chosen.user_attrs[ATTR_PARAMS]), draws=args.draws, seed=args.seed)
+    log(args, f"study `{study.study_name}`, trial {chosen.number}: draws {result.draws[0]}-"
+        f"{result.draws[-1]} of seed {result.seed} (the study used draws 0-"
+        f"{spec.suite.draws - 1} of seed {spec.suite.seed})")
+    if args.format == "json":
+        print(json.dumps({"study": study.study_name, "trial": chosen.number, "seed": result.seed,
+                          "draws": list(result.draws),
+                          "per_draw": result.per_draw.to_dict(orient="records"),
+                          "differences": result.differences.to_dict(orient="records")}, indent=2))
+        return 0
+    with pd.option_context("display.width", 200, "display.max_columns", 20):
+        print(result.per_draw.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+        print("\nchosen − paper-final, paired over draws (95 % CI):")
+        print(result.differences.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    return 0
+
+
+@command
+def cmd_export(args: argparse.Namespace) -> int:
+    """Write the chosen parameter set (with its provenance) as a YAML file."""
+    from reports import export_document
+
+    study, _, chosen = _stored(args)
+    text = export_document(study, chosen)
+    if args.output == "-":
+        print(text, end="")
+        return 0
+    try:
+        Path(args.output).write_text(text)
+    except OSError as exc:
+        raise RuntimeError(f"cannot write {args.output}: {exc.strerror or exc}") from None
+    log(args, f"trial {chosen.number} of study `{study.study_name}` written to {args.output}")
+    return 0
+
+
+@command
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    """Serve optuna-dashboard on the study's storage at 127.0.0.1 (Ctrl-C stops it)."""
+    from wsgiref.simple_server import WSGIRequestHandler, make_server
+
+    import optuna_dashboard
+
+    from tuning import StudyNotFound, load
+
+    if not 0 < args.port < 65536:
+        raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
+    storage = read_storage(args)
+    try:
+        study_id = load(storage, args.study)._study_id
+    except StudyNotFound as exc:
+        raise RuntimeError(exc.args[0]) from None
+
+    class Quiet(WSGIRequestHandler):
+        def log_message(self, *_args) -> None:  # no access log on stderr
+            pass
+
+    try:
+        server = make_server("127.0.0.1", args.port, optuna_dashboard.wsgi(storage), handler_class=Quiet)
+    except OSError as exc:
+        raise RuntimeError(f"cannot listen on 127.0.0.1:{args.port}: {exc.strerror or exc}") from None
+    print(f"http://127.0.0.1:{args.port}/dashboard/studies/{study_id}", flush=True)
+    log(args, "optuna-dashboard ignores Optuna 5 constraints (its Pareto view includes infeasible "
+        "trials): the report is the authoritative view")
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
+    return 0

@@ -1,0 +1,98 @@
+"""The main job and the study listings: `gw-tune --study …`, `studies`, `show`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from gw_tune._base import UsageError, command, emit, log, read_storage, study_spec
+
+
+@command
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run a study until it holds --trials complete trials (the main job)."""
+    from tuning import ConfigError, build_sampler, describe, run_study
+    from tuning._progress import Progress
+    from tuning._run import last_failure
+
+    if args.study is None:
+        raise UsageError("give a study: gw-tune --study final --trials 200 (or a COMMAND; see --help)")
+    if args.trials < 1 or args.workers < 1:
+        raise UsageError(f"--trials and --workers must be >= 1, got {args.trials} and {args.workers}")
+    spec = study_spec(args)
+    try:
+        build_sampler(spec.sampler, 0)
+    except ConfigError as exc:
+        raise UsageError(f"{spec.path}: {exc}") from None
+    log(args, f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in "
+        f"{describe(args.storage)}")
+    wanted = args.trials if spec.search else 1
+    if wanted < args.trials:
+        log(args, f"study `{spec.name}` searches nothing: one trial is all it needs")
+    progress = None if args.quiet else Progress(wanted)
+    try:
+        result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=args.workers,
+                           log=lambda m: log(args, m), progress=progress)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print("Error: interrupted; the study is stored: run the same command to continue",
+              file=sys.stderr)
+        return 130
+    if progress is not None and result.new_complete:
+        progress(result.study, time.perf_counter() - result.elapsed,
+                 result.complete - result.new_complete, force=True)
+    overhead = result.elapsed - result.objective_time / max(args.workers, 1)
+    log(args, f"{result.new_complete} new complete trials in {result.elapsed:.1f} s "
+        f"(objective {result.objective_time:.1f} s of worker time; "
+        f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")
+    print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed; "
+          f"stored in {describe(args.storage)}")
+    if result.complete < wanted:
+        raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
+                           f"last failure: {last_failure(result.study)}")
+    return 0
+
+
+@command
+def cmd_studies(args: argparse.Namespace) -> int:
+    """List the studies in a storage with their trial counts."""
+    from tuning import list_studies
+
+    rows = list_studies(read_storage(args))
+    emit(args, rows, columns=("study", "complete", "failed", "running", "waiting", "feasible",
+                               "fingerprint"))
+    return 0
+
+
+@command
+def cmd_show(args: argparse.Namespace) -> int:
+    """Summarise one stored study: fingerprint, provenance, counts and the feasible Pareto set."""
+    from tuning import StudyNotFound, load, summary
+
+    try:
+        study = load(read_storage(args), args.study)
+    except StudyNotFound as exc:
+        raise RuntimeError(exc.args[0]) from None
+    info = summary(study)
+    if args.format != "table":
+        emit(args, info)
+        return 0
+    prov = info["provenance"] or {}
+    counts = ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v)
+    print(f"study        {info['study']}\nfingerprint  {info['fingerprint']}\n"
+          f"objectives   {', '.join(f'{m} ({d})' for m, d in zip(info['metrics'] or [], info['directions']))}\n"
+          f"trials       {counts}\n"
+          f"created      {prov.get('date')} on {prov.get('host')} by gw-tune {prov.get('gw_tune')} "
+          f"(commit {prov.get('git_commit')}, Python {prov.get('python')})\n"
+          f"sessions     {len(info['sessions'])}")
+    print("\nfeasible Pareto set:")
+    if not info["pareto"]:
+        print("  (none)")
+    for row in info["pareto"]:
+        values = ", ".join(f"{k} {v:.4f}" for k, v in row.items()
+                           if k in (info["metrics"] or []) and v is not None)
+        tag = f" [{row['baseline']}]" if row["baseline"] else ""
+        print(f"  trial {row['trial']}{tag}: {values}, deaths {row['deaths']:.0f}")
+    return 0
