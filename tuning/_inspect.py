@@ -9,7 +9,8 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent._text import did_you_mean
 from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE
-from tuning._run import ATTR_FINGERPRINT, ATTR_PROVENANCE, ATTR_SPEC, SESSION_PREFIX
+from tuning._run import ATTR_FINGERPRINT, ATTR_PROVENANCE, ATTR_SPEC
+from tuning._storage import SESSION_PREFIX
 
 
 class StudyNotFound(LookupError):

@@ -23,13 +23,13 @@ from agent._kernel import warm_up
 from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL, make_objective
 from tuning._provenance import provenance
 from tuning._spec import ConfigError, SamplerSpec, StudySpec, parse_study
-from tuning._storage import open_storage, reap_dead_trials, worker_id
+from tuning._storage import (SESSION_PREFIX, SESSION_WORKERS, open_storage, reap_dead_trials,
+                             worker_id)
 
 ATTR_FINGERPRINT = "fingerprint"
 ATTR_SPEC = "spec"
 ATTR_PROVENANCE = "provenance"
 ATTR_BASELINES_ENQUEUED = "baselines_enqueued"
-SESSION_PREFIX = "session:"
 MAX_FAILURES = 25  # consecutive failed trials in one worker before it gives up
 
 # Optuna logs each failed trial with a traceback at WARNING; gw-tune prints one line per failure
@@ -168,16 +168,22 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
         return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
     existing = len(study.get_trials(deepcopy=False))
     seeds = session_seeds(spec, existing, workers)
-    study.set_user_attr(f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}",
-                        provenance(trials=trials, workers=workers, worker_seeds=seeds))
+    session_key = f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}"
+    session = provenance(trials=trials, workers=workers, worker_seeds=seeds)
+    study.set_user_attr(session_key, session)
+
+    def record_workers(ids: list[str]) -> None:  # lets the reaper judge trials of dead workers
+        study.set_user_attr(session_key, {**session, SESSION_WORKERS: ids})
+
     _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
     with _graceful_interrupt(stop, log):
         if workers == 1:
+            record_workers([worker_id()])
             _optimize(spec, study, trials, seeds[0], log, stop, progress, start, before)
         else:
-            _run_workers(spec, storage_url, study, trials, seeds, log, stop, progress, start,
-                         before)
+            _run_workers(spec, storage_url, study, trials, seeds, log, stop, record_workers,
+                         progress, start, before)
     reap_dead_trials(study)
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
@@ -257,6 +263,7 @@ def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: in
 
 def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, trials: int,
                  seeds: list[int], log: Callable[[str], None], stop: Any,
+                 record_workers: Callable[[list[str]], None],
                  progress: Callable[..., None] | None, start: float, before: int) -> None:
     """K processes (fork: they inherit the built environments and the compiled kernel)."""
     ctx = multiprocessing.get_context("fork")
@@ -264,6 +271,7 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
                          name=f"gw-tune-worker-{i}", daemon=False) for i, seed in enumerate(seeds)]
     for p in procs:
         p.start()
+    record_workers([worker_id(p.pid) for p in procs])
     try:
         while any(p.is_alive() for p in procs):
             for p in procs:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 import socket
 import time
@@ -11,6 +12,7 @@ import optuna
 import sqlalchemy.exc
 from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
 from optuna.storages.journal import JournalFileBackend
+from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
 from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WORKER
@@ -21,6 +23,8 @@ DEFAULT_STORAGE = "runs/gw-tune.journal"
 HEARTBEAT_INTERVAL = 5  # seconds, RDB storages only
 GRACE_PERIOD = 20
 MAX_RETRIES = 3
+SESSION_PREFIX = "session:"  # study user attrs, one per `gw-tune --study` invocation
+SESSION_WORKERS = "workers"  # in a session attr: the worker ids of that invocation
 ATTR_RETRIES = "retries"  # how often a dead worker's trial has been enqueued again
 ATTR_RETRY_OF = "retry_of"  # the number of the trial it repeats
 _RDB_PREFIXES = ("sqlite:", "postgresql", "mysql", "oracle", "mssql")
@@ -50,7 +54,30 @@ def open_storage(url: str | None, *, create: bool = True) -> optuna.storages.Bas
     if file.is_dir():
         raise ConfigError(f"--storage {url!r}: is a directory; give a journal file path")
     file.parent.mkdir(parents=True, exist_ok=True)
-    return JournalStorage(JournalFileBackend(str(file)))
+    return JournalStorage(JournalFileBackend(str(file), lock_obj=FlockLock(f"{file}.lock")))
+
+
+class FlockLock(BaseJournalFileLock):
+    """The journal's write lock as flock(2) on a side file: the kernel releases it when its holder
+    dies, so a SIGKILLed worker never blocks the others. (Optuna's own lock files are left behind
+    by a killed process and block every writer for their 30 s grace period.) Local disks only: on
+    NFS use an RDB storage."""
+
+    def __init__(self, path: str) -> None:
+        self._path = path
+        self._fd: int | None = None
+
+    def acquire(self) -> bool:
+        fd = os.open(self._path, os.O_RDWR | os.O_CREAT, 0o644)
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        self._fd = fd
+        return True
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
 
 
 def _rdb(url: str) -> RDBStorage:
@@ -82,9 +109,10 @@ def describe(url: str | None) -> str:
 
 # ----------------------------------------------------------------------------- worker liveness
 
-def worker_id() -> str:
-    """host:pid:start-time of this process (start time guards against reused pids)."""
-    return f"{socket.gethostname()}:{os.getpid()}:{_start_time(os.getpid())}"
+def worker_id(pid: int | None = None) -> str:
+    """host:pid:start-time of this process or of `pid` (start time guards against reused pids)."""
+    pid = os.getpid() if pid is None else pid
+    return f"{socket.gethostname()}:{pid}:{_start_time(pid)}"
 
 
 def _start_time(pid: int) -> str:
@@ -112,18 +140,23 @@ def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[
     """Fail RUNNING trials whose worker process on this host is gone, and enqueue them again.
 
     The journal storage has no heartbeat, so this is its equivalent; on RDB storages it acts at
-    once where the heartbeat would wait for its grace period. A RUNNING trial that never recorded
-    its worker counts as dead once it is `orphan_age` seconds old.
+    once where the heartbeat would wait for its grace period. A trial killed before it recorded its
+    worker (a window of a millisecond) is dead when no worker any session listed is alive (workers
+    on other hosts count as alive), or once it is `orphan_age` seconds old.
     """
     reaped = []
     now = time.time()
-    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+    running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    listed = [w for key, value in study.user_attrs.items() if key.startswith(SESSION_PREFIX)
+              for w in (value.get(SESSION_WORKERS) or [])] if running else []
+    any_worker_alive = any(_alive(w) for w in listed)
+    for trial in running:
         worker = trial.user_attrs.get(ATTR_WORKER)
         if worker is not None:
             dead = not _alive(worker)
         else:
             started = trial.datetime_start.timestamp() if trial.datetime_start else now
-            dead = now - started > orphan_age
+            dead = not any_worker_alive or now - started > orphan_age
         if not dead:
             continue
         try:

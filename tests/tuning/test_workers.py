@@ -129,3 +129,49 @@ def test_ctrl_c_then_resume(workers, write_study, tmp_path):
     assert proc.returncode == 0, err
     states = Counter(t.state for t in trials_of(url, spec.name))
     assert 60 <= states[TrialState.COMPLETE] <= 61 and states[TrialState.RUNNING] == 0
+
+
+def test_trial_killed_before_it_named_its_worker_is_reaped(write_study, tmp_path):
+    """An orphan RUNNING trial (no worker attr) is dead once no listed worker is alive."""
+    from tuning import load, open_storage
+    from tuning._storage import reap_dead_trials, worker_id
+
+    spec = load_study(str(write_study()))
+    url = str(tmp_path / "orphan.journal")
+    proc = gw_tune_subprocess("--study", spec.path, "--trials", 3, "--storage", url, "-q", cwd=tmp_path)
+    assert proc.wait(timeout=120) == 0
+    study = load(open_storage(url), spec.name)
+    orphan = study.ask()  # RUNNING, created by no gw-tune worker
+    study.set_user_attr("session:test", {"workers": [worker_id()]})  # a live worker is listed
+    assert reap_dead_trials(study) == []  # it might be that live worker's: kept
+    study.set_user_attr("session:test", {"workers": []})
+    assert reap_dead_trials(study) == [orphan.number]  # every listed worker is dead
+    trial = study.trials[orphan.number]
+    assert trial.state == TrialState.FAIL and "died" in trial.user_attrs["fail_reason"]
+
+
+def test_journal_lock_of_a_killed_process_is_free_at_once(tmp_path):
+    """flock(2): the kernel drops a SIGKILLed holder's lock (Optuna's lock files wait 30 s)."""
+    import subprocess
+    import sys
+    import threading
+
+    from tuning._storage import FlockLock
+
+    path = str(tmp_path / "j.journal.lock")
+    holder = subprocess.Popen([sys.executable, "-c", f"""
+from tuning._storage import FlockLock
+import time
+FlockLock({path!r}).acquire()
+print("locked", flush=True)
+time.sleep(60)
+"""], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    blocked = threading.Thread(target=FlockLock(path).acquire, daemon=True)
+    blocked.start()
+    blocked.join(timeout=0.5)
+    assert blocked.is_alive(), "the lock did not exclude a second holder"
+    holder.kill()
+    holder.wait()
+    blocked.join(timeout=5)
+    assert not blocked.is_alive(), "the killed holder's lock was not released"
