@@ -65,24 +65,25 @@ def simulate(env: Environment, params: Params, *, seed: int, iterations: int | N
     start = time.perf_counter()
     if reference:
         log = run_reference(env.satisfaction, env.start, params, rng, int(T))
-        ni = len(log["happiness"])
-        series = Series(log["happiness"], log["wg"], np.stack([log["row"], log["col"]], 1),
-                        np.stack(np.divmod(log["tuple"], env.magnitudes), 1), log["regime"])
+        h, wg, row, col, chosen, regime = (log[k] for k in ("happiness", "wg", "row", "col",
+                                                           "tuple", "regime"))
     else:
-        series, ni = _run_compiled(env, params, rng, int(T))
+        h, wg, row, col, chosen, regime = _run_compiled(env, params, rng, int(T))
     elapsed = time.perf_counter() - start
-    h, wg = series.happiness, series.wg
+    ni = len(h)
+    series = None
+    if record:  # assembled only when asked for: the tuner never needs it
+        series = Series(h, wg, np.stack([row, col], 1),
+                        np.stack(np.divmod(chosen, env.magnitudes), 1), regime)
     return Result(FH=float(h[-1]), MH=float(h.mean()), HSD=float(h.std()), NI=ni,
                   WGFP=float(wg[-1]), MWG=float(wg.mean()), MTI=1000.0 * elapsed / ni,
-                  died=bool(ni < T or h[-1] < params.tau_d), series=series if record else None)
+                  died=bool(ni < T or h[-1] < params.tau_d), series=series)
 
 
 def _run_compiled(env: Environment, params: Params, rng: np.random.Generator,
-                  T: int) -> tuple[Series, int]:
-    h, wg = np.empty(T), np.empty(T)
-    row, col, chosen, regime = (np.empty(T, dtype=np.int64) for _ in range(4))
+                  T: int) -> tuple[np.ndarray, ...]:
+    """The kernel's series, cut to NI: happiness, WG, row, column, tuple index, regime."""
+    out = [np.empty(T), np.empty(T)] + [np.empty(T, dtype=np.int64) for _ in range(4)]
     r0, c0 = env.start
-    ni = run_kernel(env.satisfaction, r0, c0, pack(params), rng, T, h, wg, row, col, chosen, regime)
-    series = Series(h[:ni], wg[:ni], np.stack([row[:ni], col[:ni]], 1),
-                    np.stack(np.divmod(chosen[:ni], env.magnitudes), 1), regime[:ni])
-    return series, ni
+    ni = run_kernel(env.satisfaction, r0, c0, pack(params), rng, T, *out)
+    return tuple(a[:ni] for a in out)

@@ -7,22 +7,16 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from agent import Params, make_environment, simulate
-from agent._environment import prepare_environments
+from agent import Params, suite_runs
 from tuning._spec import StudySpec
 
 
 def record_series(spec: StudySpec, params: Params) -> list[tuple[np.ndarray, np.ndarray]]:
     """(happiness, WG) series of every run of the study's suite (same seeds as its trials)."""
-    prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))
-    out = []
-    for draw in range(spec.suite.draws):
-        for name in spec.suite.envs:
-            env = make_environment(name, seed=spec.suite.seed, draw=draw)
-            series = simulate(env, params, seed=env.agent_seed, iterations=spec.suite.iterations,
-                              record=True).series
-            out.append((series.happiness, series.wg))
-    return out
+    return [(r.series.happiness, r.series.wg)
+            for _, _, r in suite_runs(params, iterations=spec.suite.iterations,
+                                      draws=spec.suite.draws, seed=spec.suite.seed,
+                                      envs=spec.suite.envs, record=True)]
 
 
 def alive_average(runs: list[tuple[np.ndarray, np.ndarray]], iterations: int) -> pd.DataFrame:

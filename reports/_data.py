@@ -58,11 +58,11 @@ def paper_set(spec: StudySpec, preset: str) -> Params:
 def paper_runs(study: optuna.Study, spec: StudySpec, preset: str) -> pd.DataFrame:
     """A paper set's runs on the study's draws: a stored trial with exactly those parameters
     (in the main study, the paper-final baseline), else simulated now with the study's seeds."""
-    wanted = paper_set(spec, preset).to_dict()
+    params = paper_set(spec, preset)
     for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-        if t.user_attrs.get(ATTR_PARAMS) == wanted:
+        if t.user_attrs.get(ATTR_PARAMS) == params.to_dict():
             return runs_frame(t)
-    return evaluate(spec, paper_set(spec, preset))[0]
+    return evaluate(spec, params)[0]
 
 
 def environment_tables(study: optuna.Study, spec: StudySpec,

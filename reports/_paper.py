@@ -7,6 +7,7 @@ from importlib import resources
 import pandas as pd
 
 from agent import METRICS
+from reports._tables import paper_table
 
 PUBLISHED = {"initial": ("initial_param_eval", 100), "paper-final": ("results_final_parameters", 500)}
 """Preset → (table in paper_tables.csv, its T)."""
@@ -20,12 +21,10 @@ def paper_tables() -> pd.DataFrame:
 def published_table(preset: str) -> pd.DataFrame:
     """The paper's per-environment table for a preset, in the paper's layout, with a MEAN row.
 
-    `deaths` counts rows with NI < T. The final-set table has no MEAN row in the paper: it is
-    recomputed from the rows (the paper's own MEAN rows carry arithmetic slips, MODEL.md [A27]).
+    A row counts as a death when NI < T. The final-set table has no MEAN row in the paper: like the
+    initial one it is recomputed from the rows (the paper's MEAN rows carry slips, MODEL.md [A27]).
     """
     name, T = PUBLISHED[preset]
     rows = paper_tables().query("table == @name and row_key != 'MEAN'")
-    table = rows.rename(columns={"row_key": "ENV"})[["ENV", *METRICS]].reset_index(drop=True)
-    table["deaths"] = (table["NI"] < T).astype(int)
-    mean = table[list(METRICS)].mean().to_dict() | {"ENV": "MEAN", "deaths": int(table["deaths"].sum())}
-    return pd.concat([table, pd.DataFrame([mean])], ignore_index=True)
+    runs = rows.rename(columns={"row_key": "env"})[["env", *METRICS]]
+    return paper_table(runs.assign(died=runs["NI"] < T))

@@ -35,7 +35,7 @@ def fresh_draws(spec: StudySpec, draws: int, seed: int | None) -> tuple[int, int
 
 def validate(spec: StudySpec, chosen: Params, *, draws: int = 5, seed: int | None = None) -> Validation:
     if draws < 2:
-        raise ValueError(f"--draws must be >= 2 for a confidence interval, got {draws}")
+        raise ValueError(f"`draws` must be >= 2 for a confidence interval, got {draws}")
     seed, first = fresh_draws(spec, draws, seed)
     prepare_environments(spec.suite.envs, seed=seed, draws=range(first, first + draws))
     sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}

@@ -197,7 +197,7 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
     name = c.string(top, "name", required=True)
     suite = _parse_suite(c, top.get("suite", {}))
     fixed = _parse_fixed(c, top.get("fixed", {}), suite.iterations)
-    search = _parse_search(c, top.get("search", {}), fixed)
+    search = _parse_search(c, top.get("search", {}))
     objectives = _parse_objectives(c, top.get("objectives"))
     constraints = _parse_constraints(c, top.get("constraints", {}))
     spec = StudySpec(
@@ -233,15 +233,21 @@ class _Checker:
                 raise ConfigError(f"{self.source}: unknown key `{full}`{hint}")
         return value
 
-    def string(self, m: dict, key: str, *, required: bool = False, default: str = "",
-               section: str = "") -> str:
-        full = f"{section}.{key}" if section else key
+    def named_mapping(self, value: Any, key: str, what: str) -> dict[str, Any]:
+        """A mapping whose keys the caller checks (parameter or metric names); None is empty."""
+        if value is None:
+            return {}
+        if not isinstance(value, dict):
+            raise self.fail(key, f"must be a mapping of {what}, got {type(value).__name__}")
+        return value
+
+    def string(self, m: dict, key: str, *, required: bool = False, default: str = "") -> str:
         if key not in m:
             if required:
-                raise self.fail(full, "is required")
+                raise self.fail(key, "is required")
             return default
         if not isinstance(m[key], str) or (required and not m[key].strip()):
-            raise self.fail(full, f"must be a non-empty string, got {m[key]!r}")
+            raise self.fail(key, f"must be a non-empty string, got {m[key]!r}")
         return m[key]
 
     def integer(self, m: dict, key: str, default: int, *, section: str, minimum: int) -> int:
@@ -277,10 +283,7 @@ def _parse_suite(c: _Checker, data: Any) -> SuiteSpec:
 
 
 def _parse_fixed(c: _Checker, data: Any, iterations: int) -> Params:
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise c.fail("fixed", f"must be a mapping, got {type(data).__name__}")
+    data = c.named_mapping(data, "fixed", "parameter names to values")
     values = dict(data)
     # An exported parameter file carries `iterations`; it must agree with the suite's T.
     if "iterations" in values and values.pop("iterations") != iterations:
@@ -293,11 +296,8 @@ def _parse_fixed(c: _Checker, data: Any, iterations: int) -> Params:
     return params.replace(iterations=iterations)
 
 
-def _parse_search(c: _Checker, data: Any, fixed: Params) -> tuple[ParamSpec, ...]:
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise c.fail("search", f"must be a mapping of parameter names, got {type(data).__name__}")
+def _parse_search(c: _Checker, data: Any) -> tuple[ParamSpec, ...]:
+    data = c.named_mapping(data, "search", "parameter names to ranges")
     out: list[ParamSpec] = []
     for name, entry in data.items():
         key = f"search.{name}"
@@ -396,10 +396,7 @@ def _parse_objectives(c: _Checker, data: Any) -> tuple[ObjectiveSpec, ...]:
 
 
 def _parse_constraints(c: _Checker, data: Any) -> dict[str, float]:
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise c.fail("constraints", f"must be a mapping of metric to maximum, got {data!r}")
+    data = c.named_mapping(data, "constraints", "metrics to maxima")
     out = {}
     for metric, limit in data.items():
         if metric not in AGGREGATES:
