@@ -12,13 +12,10 @@ from gw_tune._base import UsageError, command, log, read_storage
 def _stored(args: argparse.Namespace):
     """(study, its stored spec, the chosen trial) for report, validate and export."""
     from reports import choose
-    from tuning import StudyNotFound, load
+    from tuning import load
     from tuning._run import stored_spec
 
-    try:
-        study = load(read_storage(args), args.study)
-    except StudyNotFound as exc:
-        raise RuntimeError(exc.args[0]) from None
+    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
     try:
         spec = stored_spec(study)
     except ValueError as exc:
@@ -50,14 +47,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
     """Re-run the chosen set and the paper's sets on fresh draws the study never used."""
     import pandas as pd
 
-    from agent import Params
     from reports._validate import validate
-    from tuning._objective import ATTR_PARAMS
+    from tuning import trial_params
 
     if args.draws < 2:
         raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
     study, spec, chosen = _stored(args)
-    result = validate(spec, Params(**chosen.user_attrs[ATTR_PARAMS]), draws=args.draws, seed=args.seed)
+    result = validate(spec, trial_params(chosen), draws=args.draws, seed=args.seed)
     log(args, f"study `{study.study_name}`, trial {chosen.number}: draws {result.draws[0]}-"
         f"{result.draws[-1]} of seed {result.seed} (the study used draws 0-"
         f"{spec.suite.draws - 1} of seed {spec.suite.seed})")
@@ -99,15 +95,12 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
     import optuna_dashboard
 
-    from tuning import StudyNotFound, load
+    from tuning import load
 
     if not 0 < args.port < 65536:
         raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
     storage = read_storage(args)
-    try:
-        study_id = load(storage, args.study)._study_id
-    except StudyNotFound as exc:
-        raise RuntimeError(exc.args[0]) from None
+    study_id = load(storage, args.study)._study_id  # StudyNotFound: one line, exit 1
 
     class Quiet(WSGIRequestHandler):
         def log_message(self, *_args) -> None:  # no access log on stderr

@@ -69,12 +69,9 @@ def cmd_studies(args: argparse.Namespace) -> int:
 @command
 def cmd_show(args: argparse.Namespace) -> int:
     """Summarise one stored study: fingerprint, provenance, counts and the feasible Pareto set."""
-    from tuning import StudyNotFound, load, summary
+    from tuning import load, summary
 
-    try:
-        study = load(read_storage(args), args.study)
-    except StudyNotFound as exc:
-        raise RuntimeError(exc.args[0]) from None
+    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
     info = summary(study)
     if args.format != "table":
         emit(args, info)

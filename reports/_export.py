@@ -8,16 +8,14 @@ import optuna
 import yaml
 from optuna.trial import FrozenTrial
 
-from agent import Params
-from tuning import metric_names
-from tuning._objective import ATTR_PARAMS
+from tuning import metric_names, trial_params
 
 
 def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
     """Every agent parameter of the trial, then a `provenance` mapping (ignored when read back)."""
     from gw_tune import __version__
 
-    params = Params(**trial.user_attrs[ATTR_PARAMS])
+    params = trial_params(trial)
     names = metric_names(study)
     provenance = {
         "study": study.study_name,

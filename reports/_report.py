@@ -11,15 +11,15 @@ import pandas as pd
 from matplotlib.figure import Figure
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import Params, make_environment, simulate
+from agent import make_environment, simulate
 from reports import _plots as plots
 from reports._curves import alive_average, record_series
 from reports._data import (PAPER_SETS, environment_tables, pareto_table, paper_set,
                            summary_table, trials_table)
 from reports._html import Section, page, table_html
 from reports._validate import Validation, validate
-from tuning._objective import ATTR_BASELINE, ATTR_PARAMS
-from tuning import metric_names
+from tuning._objective import ATTR_BASELINE
+from tuning import metric_names, trial_params
 from tuning._spec import StudySpec
 
 DPI = 110
@@ -60,7 +60,7 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
         files.append(name)
 
     names = metric_names(study)
-    chosen_params = Params(**chosen.user_attrs[ATTR_PARAMS])
+    chosen_params = trial_params(chosen)
     baselines = {t.user_attrs[ATTR_BASELINE]: t
                  for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
                  if t.user_attrs.get(ATTR_BASELINE)}

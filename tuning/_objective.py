@@ -80,6 +80,11 @@ def make_objective(spec: StudySpec, worker: str) -> Callable[[optuna.Trial], tup
     return objective
 
 
+def trial_params(trial: optuna.trial.FrozenTrial) -> Params:
+    """The full agent parameter set a trial ran."""
+    return Params(**trial.user_attrs[ATTR_PARAMS])
+
+
 def runs_frame(trial: optuna.trial.FrozenTrial) -> pd.DataFrame:
     """The per-(draw, environment) metrics a trial stored."""
     return pd.DataFrame(trial.user_attrs[ATTR_RUNS])
