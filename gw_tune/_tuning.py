@@ -25,8 +25,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         build_sampler(spec.sampler, 0)
     except ConfigError as exc:
         raise UsageError(f"{spec.path}: {exc}") from None
-    log(args, f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in "
-        f"{describe(args.storage)}")
+    try:
+        where = describe(args.storage)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    log(args, f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in {where}")
     wanted = args.trials if spec.search else 1
     if wanted < args.trials:
         log(args, f"study `{spec.name}` searches nothing: one trial is all it needs")
@@ -48,7 +51,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"(objective {result.objective_time:.1f} s of worker time; "
         f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")
     print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed; "
-          f"stored in {describe(args.storage)}")
+          f"stored in {where}")
     if result.complete < wanted:
         raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
                            f"last failure: {last_failure(result.study)}")

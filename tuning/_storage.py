@@ -39,10 +39,7 @@ def open_storage(url: str | None, *, create: bool = True) -> optuna.storages.Bas
 
     With create=False (commands that only read) a journal or SQLite file must already exist.
     """
-    url = url or DEFAULT_STORAGE
-    if "://" in url and not is_rdb(url):
-        raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
-                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal file path")
+    url = _checked(url)
     if url.startswith("sqlite:///"):
         file: Path | None = Path(url.removeprefix("sqlite:///"))
     else:
@@ -99,9 +96,18 @@ def _rdb(url: str) -> RDBStorage:
     raise AssertionError("unreachable")
 
 
-def describe(url: str | None) -> str:
-    """Where the study lives, for humans."""
+def _checked(url: str | None) -> str:
+    """`url`, or the default; a URL scheme that is neither an RDB nor a file is a config error."""
     url = url or DEFAULT_STORAGE
+    if "://" in url and not is_rdb(url):
+        raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
+                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal file path")
+    return url
+
+
+def describe(url: str | None) -> str:
+    """Where the study lives, for humans (checks the URL like `open_storage`)."""
+    url = _checked(url)
     if is_rdb(url):
         return url
     return f"journal file {Path(url).resolve()}"

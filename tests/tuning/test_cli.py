@@ -163,3 +163,9 @@ def test_study_created_but_never_described_is_completed(write_study, journal, cl
     optuna.create_study(study_name=name, storage=storage, directions=["maximize", "minimize"])
     rc, out, err = cli("--study", path, "--trials", 3, "--storage", journal, "-q")
     assert rc == 0 and "3 complete" in out, err
+
+
+def test_bad_storage_url_is_the_only_line(cli, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = cli("--study", "smoke", "--storage", "redis://localhost")
+    assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
