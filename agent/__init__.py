@@ -3,10 +3,11 @@
 Importable without Optuna: environments, parameters, one run, and the nine-environment suite.
 """
 
-from agent._environment import SUITE, Environment, make_environment
+from agent._environment import SUITE, Environment, make_environment, prepare_environments
 from agent._params import Params
 from agent._simulate import METRICS, REGIMES, Result, Series, simulate
 from agent._suite import SUITE_COLUMNS, run_suite, suite_runs
 
 __all__ = ["METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "Environment", "Params", "Result",
-           "Series", "make_environment", "run_suite", "simulate", "suite_runs"]
+           "Series", "make_environment", "prepare_environments", "run_suite", "simulate",
+           "suite_runs"]

@@ -54,19 +54,24 @@ def cmd_validate(args: argparse.Namespace) -> int:
         raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
     study, spec, chosen = _stored(args)
     result = validate(spec, trial_params(chosen), draws=args.draws, seed=args.seed)
-    log(args, f"study `{study.study_name}`, trial {chosen.number}: draws {result.draws[0]}-"
-        f"{result.draws[-1]} of seed {result.seed} (the study used draws 0-"
-        f"{spec.suite.draws - 1} of seed {spec.suite.seed})")
+    log(args, f"study `{study.study_name}`, trial {chosen.number}: held-out draws "
+        f"{result.draws[0]}-{result.draws[-1]} of seed {result.seed} (the search used draws 0-"
+        f"{spec.suite.draws - 1}, the confirmation race draws from 100000)")
     if args.format == "json":
         print(json.dumps({"study": study.study_name, "trial": chosen.number, "seed": result.seed,
                           "draws": list(result.draws),
                           "per_draw": result.per_draw.to_dict(orient="records"),
-                          "differences": result.differences.to_dict(orient="records")}, indent=2))
+                          "differences": result.differences.to_dict(orient="records"),
+                          "death_rates": result.death_rates.to_dict(orient="records"),
+                          "sentence": result.sentence}, indent=2))
         return 0
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print(result.per_draw.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-        print("\nchosen − paper-final, paired over draws (95 % CI):")
+        print("\nchosen − paper-final, paired over draws (two-sided t-test, 95 % CI):")
         print(result.differences.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+        print("\ndeath rates (exact 95 % CI):")
+        print(result.death_rates.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
+    print(f"\n{result.sentence}")
     return 0
 
 

@@ -11,7 +11,7 @@ from gw_tune._base import UsageError, command, emit, log, read_storage, study_sp
 
 @command
 def cmd_run(args: argparse.Namespace) -> int:
-    """Run a study until it holds --trials complete trials (the main job)."""
+    """Run a study until it holds --trials complete trials, then confirm its pick (the main job)."""
     from tuning import ConfigError, build_sampler, describe, run_study
     from tuning._progress import Progress
     from tuning._run import last_failure
@@ -55,6 +55,42 @@ def cmd_run(args: argparse.Namespace) -> int:
     if result.complete < wanted:
         raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
                            f"last failure: {last_failure(result.study)}")
+    if not args.no_confirm:
+        _confirm(args, spec, result.study, blocks=None)
+    return 0
+
+
+def _confirm(args: argparse.Namespace, spec, study, *, blocks: int | None) -> None:
+    """Run (or resume) the confirmation race and print its pick."""
+    from tuning import run_race
+
+    start = time.perf_counter()
+    try:
+        race, pick = run_race(spec, study, blocks=blocks, log=lambda m: log(args, m))
+    except KeyboardInterrupt:
+        print("Error: interrupted; the finished confirmation blocks are stored: run the same "
+              "command to continue", file=sys.stderr)
+        raise SystemExit(130) from None
+    log(args, f"confirmation: {race.blocks_run} block(s), {pick.draws} draws, "
+        f"{time.perf_counter() - start:.1f} s")
+    caveat = "" if pick.confident else " — NOT confidently within the constraints"
+    print(f"pick: trial {pick.trial} of study `{spec.name}` ({pick.reason}){caveat}")
+
+
+@command
+def cmd_confirm(args: argparse.Namespace) -> int:
+    """Run, resume or extend a study's confirmation race and store its pick."""
+    from tuning import load
+    from tuning._run import stored_spec
+
+    if args.blocks is not None and args.blocks < 1:
+        raise UsageError(f"--blocks must be >= 1, got {args.blocks}")
+    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
+    try:
+        spec = stored_spec(study)
+    except ValueError as exc:
+        raise RuntimeError(str(exc)) from None
+    _confirm(args, spec, study, blocks=args.blocks)
     return 0
 
 
@@ -87,7 +123,14 @@ def cmd_show(args: argparse.Namespace) -> int:
           f"created      {prov.get('date')} on {prov.get('host')} by gw-tune {prov.get('gw_tune')} "
           f"(commit {prov.get('git_commit')}, Python {prov.get('python')})\n"
           f"sessions     {len(info['sessions'])}")
-    print("\nfeasible Pareto set:")
+    pick = info.get("pick")
+    if pick:
+        caveat = "" if pick["confident"] else " — NOT confidently within the constraints"
+        print(f"pick         trial {pick['trial']} (confirmation race {pick['race']}, "
+              f"{pick['blocks']} block(s), {pick['draws']} draws: {pick['reason']}){caveat}")
+    else:
+        print("pick         none confirmed yet (gw-tune confirm --study NAME runs the race)")
+    print("\nfeasible Pareto set (search draws; feasible = not confidently over a constraint):")
     if not info["pareto"]:
         print("  (none)")
     for row in info["pareto"]:

@@ -17,7 +17,7 @@ from gw_tune._base import COMMANDS as _COMMANDS
 from gw_tune._base import Command, UsageError
 from gw_tune._reports import cmd_dashboard, cmd_export, cmd_report, cmd_validate
 from gw_tune._simulate import cmd_simulate
-from gw_tune._tuning import cmd_run, cmd_show, cmd_studies  # noqa: F401 — registers `run`
+from gw_tune._tuning import cmd_confirm, cmd_run, cmd_show, cmd_studies  # noqa: F401 — registers `run`
 
 __all__ = ["UsageError", "build_parser", "main"]
 
@@ -41,6 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="complete trials the study should hold in total (default: 200)")
     parser.add_argument("--workers", type=int, default=1, metavar="K",
                         help="worker processes on the same storage (default: 1)")
+    parser.add_argument("--no-confirm", action="store_true",
+                        help="skip the confirmation race after the search (the pick then comes "
+                             "from the study's selection rule, unconfirmed)")
     _add_storage(parser)
     _add_common(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
@@ -73,15 +76,24 @@ def build_parser() -> argparse.ArgumentParser:
     _add_format(p)
     _add_common(p)
 
+    p = sub.add_parser("confirm", help=cmd_confirm.__doc__, description=cmd_confirm.__doc__)
+    _add_study(p)
+    _add_storage(p)
+    p.add_argument("--blocks", type=int, metavar="N",
+                   help="the race's budget in blocks (default: the study's `confirm.blocks`; "
+                        "more extends a finished race)")
+    _add_common(p)
+
     p = _stored_study_parser(sub, "report", cmd_report)
     p.add_argument("--out", metavar="DIR", help="report directory (default: runs/STUDY/report)")
     _add_common(p)
 
     p = _stored_study_parser(sub, "validate", cmd_validate)
-    p.add_argument("--draws", type=int, default=5, metavar="D",
-                   help="fresh draws of the environments (default: 5, as the paper's results_eval)")
+    p.add_argument("--draws", type=int, default=20, metavar="D",
+                   help="held-out draws of the environments (default: 20)")
     p.add_argument("--seed", type=int, metavar="S",
-                   help="suite seed of the fresh draws (default: the study's, after its draws)")
+                   help="suite seed of the held-out draws (default: the study's; the held-out "
+                        "draws are numbered from 200000 either way)")
     p.add_argument("--format", choices=("table", "json"), default="table",
                    help="output format (default: table)")
     _add_common(p)
@@ -105,7 +117,7 @@ def _stored_study_parser(sub, name: str, func: Command) -> argparse.ArgumentPars
     _add_study(parser)
     _add_storage(parser)
     parser.add_argument("--trial", type=int, metavar="N",
-                        help="use trial N instead of the study's selection rule")
+                        help="use trial N instead of the confirmation race's pick")
     return parser
 
 

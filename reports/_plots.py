@@ -26,8 +26,8 @@ def _arrow(direction: StudyDirection) -> str:
     return "higher is better" if direction == StudyDirection.MAXIMIZE else "lower is better"
 
 
-def pareto_figure(study: optuna.Study, chosen: FrozenTrial,
-                  baselines: dict[str, FrozenTrial]) -> Figure:
+def pareto_figure(study: optuna.Study, chosen: FrozenTrial, baselines: dict[str, FrozenTrial],
+                  chosen_label: str = "chosen") -> Figure:
     """Second objective (x) against the first (y): feasible, infeasible, the front, chosen, paper."""
     names = metric_names(study)
     fig = Figure(figsize=(WIDTH, 5.5), layout="constrained")
@@ -50,7 +50,7 @@ def pareto_figure(study: optuna.Study, chosen: FrozenTrial,
                    label=f"baseline {name} (trial {trial.number}"
                          f"{'' if feasible(trial) else ', infeasible'})")
     ax.scatter(chosen.values[1], chosen.values[0], marker="*", s=320, color=SET_COLOURS["chosen"],
-               edgecolor="black", zorder=6, label=f"chosen (trial {chosen.number})")
+               edgecolor="black", zorder=6, label=f"{chosen_label} (trial {chosen.number})")
     ax.set_xlabel(f"{names[1]} ({_arrow(study.directions[1])})")
     ax.set_ylabel(f"{names[0]} ({_arrow(study.directions[0])})")
     ax.set_title(f"Study {study.study_name}: {len(complete)} complete trials")
@@ -152,4 +152,35 @@ def path_figure(env: Environment, positions: np.ndarray, title: str) -> Figure:
     ax.set_ylabel("row")
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def confirmation_figure(table: pd.DataFrame, names: list[str]) -> Figure:
+    """Each race candidate moved from its search values (hollow) to its confirmed means (filled):
+    the winner's curse made visible. Needs two objectives; x the second, y the first."""
+    fig = Figure(figsize=(WIDTH, 5.5), layout="constrained")
+    ax = fig.add_subplot()
+    if len(names) < 2 or table.empty:
+        ax.text(0.5, 0.5, "needs two objectives", ha="center", transform=ax.transAxes)
+        return fig
+    y, x = names[0], names[1]
+    for _, row in table.iterrows():
+        colour = (SET_COLOURS["chosen"] if row["pick"] else
+                  SET_COLOURS.get(str(row["origin"]).removeprefix("baseline "), "#6baed6"))
+        start = (row[f"search {x}"], row[f"search {y}"])
+        end = (row[f"confirmed {x}"], row[f"confirmed {y}"])
+        ax.annotate("", xy=end, xytext=start,
+                    arrowprops=dict(arrowstyle="->", color=colour, alpha=0.7, linewidth=1.2))
+        ax.scatter(*start, s=30, facecolor="none", edgecolor=colour)
+        ax.scatter(*end, s=60 if row["pick"] else 30, color=colour,
+                   marker="*" if row["pick"] else ("s" if "baseline" in str(row["origin"]) else "o"),
+                   edgecolor="black" if row["pick"] else None, zorder=5)
+        if row["pick"] or "baseline" in str(row["origin"]):
+            ax.annotate(f"trial {row['trial']}" + (" (pick)" if row["pick"] else
+                                                     f" ({row['origin']})"),
+                        end, textcoords="offset points", xytext=(6, -10), fontsize=8)
+    ax.set_xlabel(f"{x}: search draws (hollow) → confirmation draws (filled)")
+    ax.set_ylabel(y)
+    ax.set_title("From search to confirmation: how far each candidate's values moved")
+    ax.grid(alpha=0.3)
     return fig

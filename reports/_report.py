@@ -17,9 +17,10 @@ from reports._curves import alive_average, record_series
 from reports._data import (PAPER_SETS, environment_tables, pareto_table, paper_set,
                            summary_table, trials_table)
 from reports._html import Section, page, table_html
-from reports._validate import Validation, validate
+from reports._selection import choice_text
+from reports._validate import DEFAULT_DRAWS, Validation, validate
+from tuning import load_race, metric_names, race_table, stored_pick, trial_params
 from tuning._objective import ATTR_BASELINE
-from tuning import metric_names, trial_params
 from tuning._spec import StudySpec
 
 DPI = 110
@@ -33,18 +34,8 @@ class Report:
     notes: list[str]
 
 
-def rule_text(spec: StudySpec, trial_override: int | None) -> str:
-    if trial_override is not None:
-        return f"trial {trial_override}, chosen with --trial"
-    names = [o.metric for o in spec.objectives]
-    if spec.selection.rule == "knee" or len(names) < 2:
-        return "the knee of the feasible Pareto set (nearest the ideal point, objectives scaled to [0, 1])"
-    return (f"among feasible trials with {names[0]} within {spec.selection.margin:g} of the best "
-            f"feasible {names[0]}, the best {names[1]} (rule mh-margin)")
-
-
 def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out: Path, *,
-                 trial_override: int | None = None, validation_draws: int = 5,
+                 trial_override: int | None = None, validation_draws: int = DEFAULT_DRAWS,
                  log: Callable[[str], None] = lambda _: None) -> Report:
     """Everything from the stored study; only the curves, the path and the validation re-run."""
     out.mkdir(parents=True, exist_ok=True)
@@ -75,8 +66,18 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     for key, table in by_env.items():
         csv(table, f"by_env_{key.replace(' ', '_')}.csv")
 
+    pick = stored_pick(study)
+    race = load_race(study, spec, pick.race) if pick is not None else None
+    race_frame = race_table(spec, study, race) if race is not None else None
+    if race_frame is not None:
+        csv(race_frame, "confirmation.csv")
+
     log("drawing the figures")
-    png(plots.pareto_figure(study, chosen, baselines), "pareto.png")
+    label = ("confirmed pick" if pick is not None and pick.trial == chosen.number and trial_override is None
+             else "chosen")
+    png(plots.pareto_figure(study, chosen, baselines, label), "pareto.png")
+    if race_frame is not None:
+        png(plots.confirmation_figure(race_frame, names), "confirmation.png")
     png(plots.history_figure(study), "history.png")
     importances = _importances(study, notes)
     if importances is not None:
@@ -94,17 +95,46 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
                           f"{env.name}, draw 0: chosen agent's path (NI {run.NI}, MH {run.MH:.2f})"),
         "path.png")
 
-    log(f"validating on {validation_draws} fresh draws")
+    log(f"testing on {validation_draws} held-out draws")
     check = validate(spec, chosen_params, draws=validation_draws)
     csv(check.per_draw, "validation_per_draw.csv")
     csv(check.differences, "validation_differences.csv")
+    csv(check.death_rates, "validation_death_rates.csv")
 
     sections = _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_env,
                          importances is not None, check, names, chosen_params)
+    sections.insert(2, _confirmation_section(spec, race, race_frame))
     (out / "index.html").write_text(page(f"gw-tune report: study {study.study_name}",
                                          spec.description, sections))
     files.append("index.html")
     return Report(out, files, chosen, notes)
+
+
+def _confirmation_section(spec: StudySpec, race, frame: pd.DataFrame | None) -> Section:
+    section = Section("confirmation", "Confirmation")
+    if race is None or frame is None:
+        return section.text("No confirmation race has run on this study (it was run with "
+                            "--no-confirm, or stopped before): the chosen trial is the search's, "
+                            "measured on the search draws only. gw-tune confirm --study NAME runs it.")
+    c = race.settings
+    rows = frame.index[frame["pick"]].tolist()
+    limits = ", ".join(f"{k} {v:g}" for k, v in spec.constraints.items()) or "none"
+    return (section
+            .text(f"Race {race.id}: {len(race.entries)} candidates (the top {c.candidates} search "
+                  f"trials by their score, and the baselines) on {race.blocks_run} block(s) of "
+                  f"{c.block} fresh draws (numbered from 100000), every candidate on the same "
+                  f"worlds and agent seeds. Score: how confidently a candidate beats the reference "
+                  f"({c.reference or 'the field average'}) in its worst objective (the smallest "
+                  f"paired t statistic). After each block a candidate is dropped when its death rate "
+                  f"is confidently above the limit (exact binomial test) or when the leader is "
+                  f"nowhere worse and significantly better in an objective (paired t-test); each "
+                  f"of the two is a Holm family at {1 - c.confidence:.2g} over that block. "
+                  f"Constraints ({limits}) count as met when the one-sided {100 * c.confidence:g} % "
+                  f"Clopper–Pearson upper bound of the pooled death rate is within the limit.")
+            .image("confirmation.png", "Each candidate's move from its search values to its "
+                                       "confirmed means")
+            .table(frame, "t-confirmation", caption="Candidates (the pick highlighted)",
+                   chosen_rows=rows))
 
 
 def _importances(study: optuna.Study, notes: list[str]) -> pd.DataFrame | None:
@@ -143,8 +173,8 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
     return [
         Section("summary", "Summary").table(summary, "t-summary", key_value=True),
         Section("chosen", f"Chosen: trial {chosen.number}")
-        .text(f"Rule: {rule_text(spec, trial_override)}. Values: {values}; constraints: "
-              f"{_constraint_text(spec, chosen)}.")
+        .text(f"How: {choice_text(study, spec, trial_override)}. Values on the search draws: "
+              f"{values}; constraints: {_constraint_text(spec, chosen)}.")
         .table(params, "t-chosen-params", digits=4),
         Section("pareto", "Pareto front")
         .image("pareto.png", "Pareto front: feasible and infeasible trials, the front, the chosen trial "
@@ -160,11 +190,16 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
               "with all their values (initial: fatigue 0.1, thresholds 2/3/4) on the same draws, seeds "
               "and T. The published tables are the paper's single draw.", note=True)
         .raw(f'<div class="grid">{env_grid}</div>'),
-        Section("validation", "Held-out validation")
-        .text(f"Fresh draws {check.draws[0]}–{check.draws[-1]} of seed {check.seed}, never used by the "
-              f"study: per-draw means over the environments, and the paired difference chosen − "
-              f"paper-final with a 95 % t confidence interval over the {len(check.draws)} draws.")
+        Section("validation", "Held-out test")
+        .text(check.sentence)
+        .text(f"Held-out draws {check.draws[0]}–{check.draws[-1]} of seed {check.seed}, used by neither "
+              f"the search nor the confirmation race. The pre-stated test, for each objective: a "
+              f"two-sided paired t-test of chosen − paper-final over the {len(check.draws)} per-draw "
+              f"means at 95 %; better in every objective is an intersection–union claim, so each "
+              f"test at 5 % keeps it at 5 %. Death rates with exact (Clopper–Pearson) 95 % intervals.",
+              note=True)
         .table(diff, "t-validation-differences", caption="chosen − paper-final")
+        .table(check.death_rates, "t-validation-deaths", caption="Death rates")
         .table(check.per_draw, "t-validation-per-draw", caption="Per draw"),
         Section("history", "History")
         .image("history.png", "Objective values per trial and hypervolume of the feasible front")

@@ -1,4 +1,5 @@
-"""Choosing one trial from the feasible Pareto set, by the study's declared rule or by number."""
+"""Choosing one trial: the confirmation race's pick, else the study's rule on the feasible Pareto set
+(a study whose race was skipped), or a trial by number."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import optuna
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning._spec import SelectionSpec
+from tuning import stored_pick
+from tuning._spec import SelectionSpec, StudySpec
 
 
 class NoFeasibleTrial(RuntimeError):
@@ -20,8 +22,10 @@ def _sign(direction: StudyDirection) -> float:
     return 1.0 if direction == StudyDirection.MAXIMIZE else -1.0
 
 
-def choose(study: optuna.Study, selection: SelectionSpec, trial: int | None = None) -> FrozenTrial:
-    """The trial `--trial N` names, or the one the rule picks from the feasible Pareto set.
+def choose(study: optuna.Study, selection: SelectionSpec, trial: int | None = None,
+           *, confirmed: bool = True) -> FrozenTrial:
+    """The trial `--trial N` names, else the stored pick of the confirmation race, else (no race
+    yet, or `confirmed=False`) the one the rule picks from the feasible Pareto set.
 
     mh-margin: among feasible trials whose first objective is within `margin` of its best feasible
     value, the best second objective (ties: the better first objective, then the lower number).
@@ -30,6 +34,9 @@ def choose(study: optuna.Study, selection: SelectionSpec, trial: int | None = No
     """
     if trial is not None:
         return _by_number(study, trial)
+    pick = stored_pick(study) if confirmed else None
+    if pick is not None:
+        return _by_number(study, pick.trial)
     front = study.best_trials
     if not front:
         raise NoFeasibleTrial(f"study `{study.study_name}` has no feasible trial: no COMPLETE trial "
@@ -64,3 +71,26 @@ def _by_number(study: optuna.Study, number: int) -> FrozenTrial:
         raise LookupError(f"trial {number} of study `{study.study_name}` is {chosen.state.name}, "
                           f"not COMPLETE: it has no values to report")
     return chosen
+
+
+def choice_text(study: optuna.Study, spec: StudySpec, trial_override: int | None) -> str:
+    """How the chosen trial was chosen, in words (for the report, show and export)."""
+    if trial_override is not None:
+        return f"trial {trial_override}, chosen with --trial"
+    pick = stored_pick(study)
+    if pick is not None:
+        caveat = "" if pick.confident else " (not confidently within the constraints)"
+        return (f"the confirmation race's pick{caveat}: {pick.reason}; {pick.draws} fresh "
+                f"confirmation draws")
+    return f"not confirmed (no confirmation race has run): {rule_text(spec)}"
+
+
+def rule_text(spec: StudySpec) -> str:
+    """The `selection` rule of `choose`, in words."""
+    names = [o.metric for o in spec.objectives]
+    if len(names) < 2:
+        return f"the feasible trial with the best {names[0]}"
+    if spec.selection.rule == "knee":
+        return "the knee of the feasible Pareto set (nearest the ideal point, objectives scaled to [0, 1])"
+    return (f"among feasible trials with {names[0]} within {spec.selection.margin:g} of the best "
+            f"feasible {names[0]}, the best {names[1]} (rule mh-margin)")

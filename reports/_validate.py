@@ -1,19 +1,26 @@
-"""Held-out validation: the chosen set and the paper's sets on fresh draws the study never used."""
+"""The held-out test: the chosen set against the paper's sets on draws no search or race has used.
+
+One pre-stated test per objective: a two-sided paired t-test of chosen − paper-final over the
+held-out draws (per-draw means over the environments) at 95 %, read as "better", "worse" or "no
+detectable difference". "Better in every objective" is then an intersection–union claim: each test
+at 5 % keeps the joint claim at 5 %, so no multiplicity correction is needed for it. Death rates
+come with exact (Clopper–Pearson) 95 % intervals.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 
-import numpy as np
 import pandas as pd
-from scipy import stats
 
-from agent import METRICS, Params, run_suite
-from agent._environment import prepare_environments
+from agent import METRICS, Params, prepare_environments, run_suite
 from reports._data import PAPER_SETS, paper_set
-from tuning._spec import StudySpec
+from tuning import HOLDOUT_FIRST_DRAW, StudySpec, paired, rate_interval
 
 COLUMNS = (*METRICS, "deaths")
+DEFAULT_DRAWS = 20
+"""Fewer leave the paired interval on MWG at ±0.15 to ±0.3 here: too wide to tell anything."""
+CONFIDENCE = 0.95
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,46 +30,92 @@ class Validation:
     per_draw: pd.DataFrame
     """One row per (set, draw): the means over the environments, and the deaths."""
     differences: pd.DataFrame
-    """Paired differences chosen − paper-final over the draws: mean, sd, 95 % CI."""
+    """Paired differences chosen − paper-final over the draws: mean, sd, 95 % CI, p, verdict."""
+    death_rates: pd.DataFrame
+    """Per set: deaths, runs, the rate and its exact 95 % interval."""
+    sentence: str
+    """The outcome in one plain sentence."""
 
 
-def fresh_draws(spec: StudySpec, draws: int, seed: int | None) -> tuple[int, int]:
-    """(seed, first draw) of `draws` draws disjoint from the study's (same seed: the draws after)."""
-    if seed is None or seed == spec.suite.seed:
-        return spec.suite.seed, spec.suite.draws
-    return seed, 0
-
-
-def validate(spec: StudySpec, chosen: Params, *, draws: int = 5, seed: int | None = None) -> Validation:
+def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
+             seed: int | None = None) -> Validation:
+    """Run the chosen set and the paper's sets on `draws` held-out draws (numbered from 200,000
+    of the study's suite seed, or of `seed`) and test chosen against paper-final."""
     if draws < 2:
         raise ValueError(f"`draws` must be >= 2 for a confidence interval, got {draws}")
-    seed, first = fresh_draws(spec, draws, seed)
-    prepare_environments(spec.suite.envs, seed=seed, draws=range(first, first + draws))
+    seed = spec.suite.seed if seed is None else seed
+    numbers = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + draws)
+    prepare_environments(spec.suite.envs, seed=seed, draws=numbers)
     sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}
-    frames = []
+    frames, rates = [], []
     for name, params in sets.items():
         runs = run_suite(params, iterations=spec.suite.iterations, draws=draws, seed=seed,
-                         envs=spec.suite.envs, first_draw=first)
+                         envs=spec.suite.envs, first_draw=numbers[0])
         grouped = runs.groupby("draw")
         frame = grouped[list(METRICS)].mean()
         frame["deaths"] = grouped["died"].sum().astype(int)
         frames.append(frame.reset_index().assign(set=name))
+        rates.append(_rate_row(name, int(runs["died"].sum()), len(runs)))
     per_draw = pd.concat(frames, ignore_index=True)[["set", "draw", *COLUMNS]]
-    return Validation(seed, tuple(range(first, first + draws)), per_draw, _paired(per_draw))
+    differences = _paired(per_draw, spec)
+    return Validation(seed, tuple(numbers), per_draw, differences, pd.DataFrame(rates),
+                      _sentence(differences, spec, draws, rates))
 
 
-def _paired(per_draw: pd.DataFrame) -> pd.DataFrame:
+def _rate_row(name: str, deaths: int, runs: int) -> dict[str, object]:
+    low, high = rate_interval(deaths, runs, CONFIDENCE)
+    return {"set": name, "deaths": deaths, "runs": runs, "death rate": deaths / runs,
+            "rate 95% low": low, "rate 95% high": high}
+
+
+def _paired(per_draw: pd.DataFrame, spec: StudySpec) -> pd.DataFrame:
     a = per_draw[per_draw.set == "chosen"].set_index("draw")
     b = per_draw[per_draw.set == "paper-final"].set_index("draw")
+    directions = {o.metric: o.direction for o in spec.objectives}
     rows = []
     for column in COLUMNS:
         if column == "MTI":  # a speed figure: it depends on run order and load, not on the set
             continue
+        test = paired(a[column], b[column], CONFIDENCE)
         diff = (a[column] - b[column]).to_numpy(dtype=float)
-        n = len(diff)
-        mean, sd = float(diff.mean()), float(diff.std(ddof=1))
-        half = float(stats.t.ppf(0.975, n - 1) * sd / np.sqrt(n))
-        rows.append({"metric": column, "chosen": float(a[column].mean()),
-                     "paper-final": float(b[column].mean()), "difference": mean, "sd": sd,
-                     "ci95_low": mean - half, "ci95_high": mean + half, "draws": n})
+        p = 2 * min(test.p_greater(), paired(b[column], a[column]).p_greater())
+        row = {"metric": column, "chosen": float(a[column].mean()),
+               "paper-final": float(b[column].mean()), "difference": test.mean,
+               "sd": float(diff.std(ddof=1)), "ci95_low": test.low, "ci95_high": test.high,
+               "p": min(p, 1.0), "draws": test.n}
+        if column in directions:
+            row["objective"] = directions[column]
+            row["verdict"] = _verdict(test.low, test.high, directions[column])
+        rows.append(row)
     return pd.DataFrame(rows)
+
+
+def _verdict(low: float, high: float, direction: str) -> str:
+    """better / worse / no detectable difference, from the interval of chosen − paper-final."""
+    if low > 0 or high < 0:
+        up = low > 0
+        return "better" if up == (direction == "maximize") else "worse"
+    return "no detectable difference"
+
+
+def _sentence(differences: pd.DataFrame, spec: StudySpec, draws: int,
+              rates: list[dict[str, object]]) -> str:
+    parts = []
+    for o in spec.objectives:
+        row = differences[differences.metric == o.metric]
+        if row.empty:
+            continue
+        r = row.iloc[0]
+        verdict = str(r.verdict)
+        what = f"{'higher' if r.difference > 0 else 'lower'} {o.metric}"
+        said = (f"{what} ({verdict})" if verdict != "no detectable difference"
+                else f"no detectable difference in {o.metric}")
+        parts.append(f"{said}: {r.difference:+.3f}, 95 % CI {r.ci95_low:+.3f} to {r.ci95_high:+.3f}")
+    deaths = {row["set"]: row for row in rates}
+    c, p = deaths["chosen"], deaths["paper-final"]
+    return (f"On {draws} held-out draws the chosen set has " + "; ".join(parts)
+            + f" against paper-final; deaths {c['deaths']} of {c['runs']} runs "
+              f"({100 * c['death rate']:.1f} %, 95 % CI {100 * c['rate 95% low']:.1f}–"
+              f"{100 * c['rate 95% high']:.1f} %) against {p['deaths']} "
+              f"({100 * p['death rate']:.1f} %, {100 * p['rate 95% low']:.1f}–"
+              f"{100 * p['rate 95% high']:.1f} %).")

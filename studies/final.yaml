@@ -3,8 +3,8 @@
 name: final
 description: >-
   Maximise mean happiness and minimise mean weighted goodness over the nine environments
-  (20 draws, T = 500) with fewer of the 180 runs dying than under the paper's final set, tuning the agent's eleven mind
-  parameters.
+  (20 draws, T = 500) with at most 10 % of the runs dying, tuning the agent's eleven mind
+  parameters; the pick is confirmed against the paper's final set on fresh draws.
 suite:
   envs: all
   draws: 20          # 180 runs per trial; the noise this leaves is measured at the end of this file
@@ -28,22 +28,33 @@ objectives:
   - {metric: MH, direction: maximize}
   - {metric: MWG, direction: minimize}
 constraints:
-  deaths: 8          # of 180 runs (paper-final: 9); see the end of this file for why not 0
+  death_rate: 0.10   # judged with 95 % confidence; see the end of this file for why 10 %
 sampler:
   name: tpe
   seed: 0
 baselines: [paper-final, initial]
-selection:
+selection:            # only for a study whose confirmation race was skipped (--no-confirm)
   rule: mh-margin
   margin: 0.05
+confirm:
+  candidates: 12      # the race's cost is building the draws' worlds, not the candidates' runs
+  block: 5            # 45 runs per candidate per block
+  blocks: 6           # 30 draws at most: about 0.5x the search's own time
+  confidence: 0.95
+  reference: paper-final
 
 # Measured noise at this setting (python benchmarks/objective_noise.py --study final --blocks 10):
 # paper-final on 10 disjoint blocks of 20 draws gives MH 9.528 ± 0.069, MWG 1.765 ± 0.077 and
 # 9.0 ± 2.9 deaths (mean ± standard deviation between blocks). Every trial sees the same 20 draws,
 # so differences between trials are less noisy than that; `gw-tune validate` checks the pick on
 # fresh draws.
-# Why deaths <= 8 and not 0: an early death is mostly decided by the start cell before anything
-# is learned. Over 150 random points of this search space (10 draws) the fewest deaths was 4 of
-# 90 runs, so `deaths: 0` would leave no feasible trial. 8 of 180 (4.4 %) asks for fewer deaths
-# than the paper's final set has on these draws (9); about half of 200 TPE trials meet it, while
-# `deaths: 5` left only 5 feasible trials of 200.
+# Why a 10 % death rate: an early death is mostly decided by the start cell before anything is
+# learned, so every set dies in a few per cent of runs (paper-final: 15 of 270 confirmation runs,
+# 5.6 %; the paper's initial set about 10 %), and a set's observed deaths on 180 runs are mostly
+# luck (sd about 2.9). The race counts a set as within the limit only when the one-sided 95 %
+# Clopper-Pearson upper bound of its pooled rate is: with the 270 runs of 30 confirmation draws
+# that needs an observed rate of about 6 % or less for a 10 % limit, while a 5 % limit would
+# need about 2.5 %, which no set reaches. The search drops a trial only when its 180 runs put
+# the rate confidently above 10 % (26 or more deaths), so sets that were unlucky on the search
+# draws stay in. (With the earlier `deaths <= 8` the search avoided the low-MWG region, where
+# sets die about as often as paper-final, and found no set better than it in both objectives.)

@@ -23,3 +23,7 @@ sampler:
   seed: 0
   options: {n_startup_trials: 4}
 baselines: [paper-final]
+confirm:             # a tiny race: 4 search trials and the baseline, up to 3 blocks of 2 draws
+  candidates: 4
+  block: 2
+  blocks: 3

@@ -8,6 +8,7 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from agent._text import did_you_mean
+from tuning._confirm import ATTR_PICK
 from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE
 from tuning._run import ATTR_FINGERPRINT, ATTR_PROVENANCE, ATTR_SPEC
 from tuning._storage import SESSION_PREFIX
@@ -80,4 +81,5 @@ def summary(study: optuna.Study) -> dict[str, Any]:
         "sessions": {k.removeprefix(SESSION_PREFIX): v for k, v in sorted(attrs.items())
                      if k.startswith(SESSION_PREFIX)},
         "pareto": [trial_row(study, t) for t in front],
+        "pick": attrs.get(ATTR_PICK),
     }

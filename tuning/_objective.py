@@ -11,7 +11,8 @@ import optuna
 import pandas as pd
 
 from agent import METRICS, Params, run_suite
-from tuning._spec import ParamSpec, StudySpec
+from tuning._spec import DEATH_AGGREGATES, ParamSpec, StudySpec
+from tuning._stats import rate_bounds
 
 # User attrs every trial carries (reports read them; nothing is re-run).
 ATTR_RUNS = "runs"  # per-(draw, environment) metrics, as columns
@@ -39,10 +40,27 @@ def suggest(trial: optuna.Trial, search: tuple[ParamSpec, ...]) -> dict[str, Any
 
 
 def aggregate(runs: pd.DataFrame) -> dict[str, float]:
-    """Means of the metrics over all runs, and `deaths`, the number of runs that died."""
+    """Means of the metrics over all runs, `deaths` (the runs that died) and `death_rate`."""
     out = {metric: float(runs[metric].mean()) for metric in METRICS}
     out["deaths"] = float(runs["died"].sum())
+    out["death_rate"] = out["deaths"] / len(runs)
     return out
+
+
+def constraint_value(spec: StudySpec, name: str, agg: dict[str, float]) -> float:
+    """What the search stores for a constraint (feasible ⇔ ≤ 0).
+
+    A death constraint counts as broken only when the trial's runs show, at the study's
+    confidence, a death rate above the limit (the one-sided Clopper–Pearson lower bound exceeds
+    it): a set that is merely unlucky on the search draws stays in the search, and the
+    confirmation race judges it on fresh draws. Other constraints compare the mean itself.
+    """
+    if name not in DEATH_AGGREGATES:
+        return agg[name] - spec.constraints[name]
+    runs = spec.runs_per_trial
+    low, _ = rate_bounds(int(agg["deaths"]), runs, spec.confirm.confidence)
+    excess = low - spec.rate_limit(name)
+    return excess * runs if name == "deaths" else excess
 
 
 def evaluate(spec: StudySpec, params: Params) -> tuple[pd.DataFrame, dict[str, float]]:
@@ -69,8 +87,8 @@ def make_objective(spec: StudySpec, worker: str) -> Callable[[optuna.Trial], tup
             bad = [o.metric for o, v in zip(spec.objectives, values) if not math.isfinite(v)]
             if bad:
                 raise ValueError(f"objective {', '.join(bad)} is not finite: {values}")
-            for name, limit in spec.constraints.items():
-                trial.set_constraint(name, agg[name] - limit)
+            for name in spec.constraints:
+                trial.set_constraint(name, constraint_value(spec, name, agg))
             return values
         except Exception as exc:
             trial.set_user_attr(ATTR_FAIL, f"{type(exc).__name__}: {' '.join(str(exc).split())}")

@@ -16,22 +16,34 @@ from agent import METRICS, SUITE, Params
 from agent._environment import parse_name
 from agent._text import did_you_mean
 
-AGGREGATES: tuple[str, ...] = (*METRICS, "deaths")
-"""What objectives and constraints can refer to: a metric's mean over all runs, or the death count."""
+AGGREGATES: tuple[str, ...] = (*METRICS, "deaths", "death_rate")
+"""What objectives and constraints can refer to: a metric's mean over all runs, the number of runs
+that died, or that number's share of the runs."""
+DEATH_AGGREGATES: tuple[str, ...] = ("deaths", "death_rate")
+"""Constraints on these are judged as a death rate with a confidence bound (docs/studies.md)."""
 SAMPLERS: tuple[str, ...] = ("tpe", "nsga2", "gp", "random")
 SELECTION_RULES: tuple[str, ...] = ("mh-margin", "knee")
 TUNABLE: tuple[str, ...] = tuple(n for n in Params.field_names() if n != "iterations")
 
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "suite", "fixed", "search", "objectives", "constraints",
-         "sampler", "baselines", "selection"),
+         "sampler", "baselines", "selection", "confirm"),
     "suite": ("envs", "draws", "iterations", "seed"),
     "search.*": ("type", "low", "high", "log", "step", "choices", "above", "max"),
     "objectives[]": ("metric", "direction"),
     "sampler": ("name", "seed", "options"),
     "selection": ("rule", "margin"),
+    "confirm": ("candidates", "block", "blocks", "confidence", "reference"),
 }
 """Every key a study file may hold, by section (docs/studies.md documents each; a test checks that)."""
+
+
+CONFIRM_FIRST_DRAW = 100_000
+HOLDOUT_FIRST_DRAW = 200_000
+"""Draw numbers by role, so the three never overlap: the search uses 0 … draws − 1, the
+confirmation race 100,000 onwards, the held-out test (`validate`, the report) 200,000 onwards."""
+MAX_CONFIRM_DRAWS = HOLDOUT_FIRST_DRAW - CONFIRM_FIRST_DRAW
+MAX_CANDIDATES = 200
 
 
 class ConfigError(ValueError):
@@ -88,6 +100,22 @@ class SelectionSpec:
 
 
 @dataclasses.dataclass(frozen=True)
+class ConfirmSpec:
+    """The confirmation race after the search (tuning/_confirm.py; docs/studies.md)."""
+
+    candidates: int = 12
+    """Search trials that enter the race (the baselines come on top)."""
+    block: int = 5
+    """Fresh draws per block: every candidate runs on each, then the losers are dropped."""
+    blocks: int = 6
+    """The budget: at most this many blocks."""
+    confidence: float = 0.95
+    """Of the tests that drop a candidate and of the death-rate bounds."""
+    reference: str | None = None
+    """The baseline the pick must beat (its score is measured against it); None: no reference."""
+
+
+@dataclasses.dataclass(frozen=True)
 class StudySpec:
     name: str
     description: str
@@ -99,6 +127,7 @@ class StudySpec:
     sampler: SamplerSpec
     baselines: tuple[str, ...]
     selection: SelectionSpec
+    confirm: ConfirmSpec = ConfirmSpec()
     path: str = ""
 
     def meaning(self) -> dict[str, Any]:
@@ -134,7 +163,17 @@ class StudySpec:
             "fixed": self.fixed.to_dict(), "search": search,
             "objectives": [dataclasses.asdict(o) for o in self.objectives],
             "constraints": self.constraints, "sampler": dataclasses.asdict(self.sampler),
-            "baselines": list(self.baselines), "selection": dataclasses.asdict(self.selection)}))
+            "baselines": list(self.baselines), "selection": dataclasses.asdict(self.selection),
+            "confirm": dataclasses.asdict(self.confirm)}))
+
+    @property
+    def runs_per_trial(self) -> int:
+        return self.suite.draws * len(self.suite.envs)
+
+    def rate_limit(self, name: str) -> float:
+        """A death constraint's limit as a rate (`deaths: L` means L of a trial's runs)."""
+        limit = self.constraints[name]
+        return limit if name == "death_rate" else limit / self.runs_per_trial
 
     def params_from(self, values: dict[str, Any]) -> Params:
         """The agent's Params for Optuna values keyed by `ParamSpec.optuna_name`."""
@@ -200,12 +239,14 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
     search = _parse_search(c, top.get("search", {}))
     objectives = _parse_objectives(c, top.get("objectives"))
     constraints = _parse_constraints(c, top.get("constraints", {}))
+    baselines = _parse_baselines(c, top.get("baselines", []))
     spec = StudySpec(
         name=name, description=c.string(top, "description", default=""), suite=suite, fixed=fixed,
         search=search, objectives=objectives, constraints=constraints,
         sampler=_parse_sampler(c, top.get("sampler", {})),
-        baselines=_parse_baselines(c, top.get("baselines", [])),
-        selection=_parse_selection(c, top.get("selection", {}), objectives), path=source)
+        baselines=baselines,
+        selection=_parse_selection(c, top.get("selection", {}), objectives),
+        confirm=_parse_confirm(c, top.get("confirm", {}), baselines), path=source)
     _check_corners(c, spec)
     return spec
 
@@ -275,6 +316,9 @@ def _parse_suite(c: _Checker, data: Any) -> SuiteSpec:
         except ValueError as exc:
             raise c.fail("suite.envs", str(exc)) from None
     defaults = SuiteSpec()
+    if isinstance(m.get("draws"), int) and m["draws"] > CONFIRM_FIRST_DRAW:
+        raise c.fail("suite.draws", f"must be <= {CONFIRM_FIRST_DRAW} (later draws are the "
+                     f"confirmation and held-out draws), got {m['draws']}")
     return SuiteSpec(envs=tuple(envs),
                      draws=c.integer(m, "draws", defaults.draws, section="suite", minimum=1),
                      iterations=c.integer(m, "iterations", defaults.iterations, section="suite",
@@ -403,6 +447,9 @@ def _parse_constraints(c: _Checker, data: Any) -> dict[str, float]:
             raise c.fail(f"constraints.{metric}", f"unknown metric{did_you_mean(str(metric), AGGREGATES)}; "
                          f"choose from {', '.join(AGGREGATES)}")
         out[metric] = float(c.number(limit, f"constraints.{metric}"))
+        if metric == "death_rate" and not 0 <= out[metric] <= 1:
+            raise c.fail("constraints.death_rate", f"is a share of the runs: it must lie in [0, 1], "
+                         f"got {limit!r}")
     return out
 
 
@@ -441,6 +488,30 @@ def _parse_selection(c: _Checker, data: Any, objectives: tuple[ObjectiveSpec, ..
     if margin < 0:
         raise c.fail("selection.margin", f"must be >= 0, got {margin}")
     return SelectionSpec(rule=rule, margin=margin)
+
+
+def _parse_confirm(c: _Checker, data: Any, baselines: tuple[str, ...]) -> ConfirmSpec:
+    m = c.mapping(data, "confirm")
+    defaults = ConfirmSpec()
+    candidates = c.integer(m, "candidates", defaults.candidates, section="confirm", minimum=1)
+    block = c.integer(m, "block", defaults.block, section="confirm", minimum=2)
+    blocks = c.integer(m, "blocks", defaults.blocks, section="confirm", minimum=1)
+    for key, value, cap in (("candidates", candidates, MAX_CANDIDATES),
+                            ("block", block * blocks, MAX_CONFIRM_DRAWS)):
+        if value > cap:
+            what = "`confirm.block × confirm.blocks`" if key == "block" else "`confirm.candidates`"
+            raise c.fail(f"confirm.{key}", f"{what} must be <= {cap}, got {value}")
+    confidence = m.get("confidence", defaults.confidence)
+    c.number(confidence, "confirm.confidence")
+    if not 0.5 < confidence < 1:
+        raise c.fail("confirm.confidence", f"must lie strictly between 0.5 and 1, got {confidence!r}")
+    reference = m.get("reference", baselines[0] if baselines else None)
+    if reference is not None and reference not in baselines:
+        shown = ", ".join(baselines) or "none"
+        raise c.fail("confirm.reference", f"must be one of the study's baselines ({shown}) or null, "
+                     f"got {reference!r}{did_you_mean(str(reference), baselines)}")
+    return ConfirmSpec(candidates=candidates, block=block, blocks=blocks,
+                       confidence=float(confidence), reference=reference)
 
 
 def _check_corners(c: _Checker, spec: StudySpec) -> None:

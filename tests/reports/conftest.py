@@ -10,7 +10,7 @@ import yaml
 
 from gw_tune.cli import main
 from tests.tuning.conftest import TINY
-from tuning import load, load_study, open_storage, run_study
+from tuning import load, open_storage
 
 
 @dataclasses.dataclass
@@ -33,7 +33,8 @@ def made(tmp_path_factory) -> Made:
     spec_path = tmp / "rep.yaml"
     spec_path.write_text(yaml.safe_dump(data, sort_keys=False))
     url = str(tmp / "rep.journal")
-    run_study(load_study(str(spec_path)), storage_url=url, trials=10)
+    # The main job: the search, then the confirmation race (the defaults of `confirm`).
+    assert main(["--study", str(spec_path), "--storage", url, "--trials", "10", "-q"]) == 0
     report = tmp / "report"
     assert main(["report", "--study", "rep", "--storage", url, "--out", str(report), "-q"]) == 0
     return Made(url, spec_path, "rep", report, tmp)

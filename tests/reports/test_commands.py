@@ -17,7 +17,7 @@ from agent import Params, run_suite
 from reports import choose
 from tests.tuning.conftest import TINY
 from tests.conftest import one_line_error
-from tuning import load_study, parse_study, run_study
+from tuning import HOLDOUT_FIRST_DRAW, load_study, parse_study, run_study, stored_pick
 from tuning._run import stored_spec
 
 
@@ -70,13 +70,15 @@ def test_validate_command(made, cli):
                          "--format", "json")
     assert code == 0
     data = json.loads(out)
-    spec = stored_spec(made.study())
-    assert data["draws"] == [spec.suite.draws, spec.suite.draws + 1, spec.suite.draws + 2]
+    assert data["draws"] == [HOLDOUT_FIRST_DRAW + i for i in range(3)]
+    assert data["trial"] == stored_pick(made.study()).trial
+    assert data["sentence"].startswith("On 3 held-out draws the chosen set has")
     assert {row["set"] for row in data["per_draw"]} == {"chosen", "initial", "paper-final"}
     assert {row["metric"] for row in data["differences"]} >= {"MH", "MWG", "deaths"}
     code, out, _ = cli("validate", "--study", made.name, "--storage", made.url, "--draws", 2,
                        "--seed", 99)
     assert code == 0 and "chosen − paper-final" in out and "ci95_low" in out
+    assert "On 2 held-out draws" in out and "death rates" in out
 
 
 @pytest.mark.parametrize("command", ["report", "validate", "export"])

@@ -8,17 +8,19 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
+import scipy.stats
 
 from agent import METRICS, Params
 from reports import choose, paper_table, published_table
 from reports._curves import alive_average
 from reports._hypervolume import hypervolume_2d, hypervolume_history
-from reports._validate import fresh_draws
-from tuning import evaluate, feasible, runs_frame
+from tuning import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, evaluate, feasible, runs_frame,
+                    stored_pick)
 from tuning._run import stored_spec
 from tuning._spec import SelectionSpec
 
-FIGURES = ["pareto.png", "history.png", "importances.png", "curves.png", "path.png"]
+FIGURES = ["pareto.png", "history.png", "importances.png", "curves.png", "path.png",
+           "confirmation.png"]
 
 
 def read(made, name: str) -> pd.DataFrame:
@@ -42,7 +44,9 @@ def test_pareto_table_is_best_trials_with_the_chosen_marked(made):
     assert sorted(table["number"]) == sorted(t.number for t in study.best_trials)
     assert list(table["MH"]) == sorted(table["MH"], reverse=True)  # sorted, best MH first
     chosen = choose(study, stored_spec(study).selection)
-    assert table.loc[table["chosen"], "number"].tolist() == [chosen.number]
+    # The race's pick need not lie on the search's front (its values there are the noisy ones).
+    on_front = chosen.number in {t.number for t in study.best_trials}
+    assert table.loc[table["chosen"], "number"].tolist() == ([chosen.number] if on_front else [])
 
 
 def test_per_environment_tables(made):
@@ -105,28 +109,43 @@ def test_selection_rules_and_override(made):
     front = study.best_trials
     best_mh = max(t.values[0] for t in front)
     rule = SelectionSpec("mh-margin", margin=0.05)
-    picked = choose(study, rule)
+    assert choose(study, rule).number == stored_pick(study).trial  # the race's pick comes first
+    picked = choose(study, rule, confirmed=False)
     near = [t for t in front if t.values[0] >= best_mh - 0.05]
     assert picked.values[1] == min(t.values[1] for t in near)
-    assert choose(study, SelectionSpec("mh-margin", margin=0.0)).values[0] == best_mh
-    assert choose(study, SelectionSpec("knee")) in front
+    assert choose(study, SelectionSpec("mh-margin", margin=0.0), confirmed=False).values[0] == best_mh
+    assert choose(study, SelectionSpec("knee"), confirmed=False) in front
     assert choose(study, rule, trial=3).number == 3
     with pytest.raises(LookupError, match="no trial 99"):
         choose(study, rule, trial=99)
 
 
-def test_validation_uses_fresh_draws(made):
+def test_validation_uses_held_out_draws(made):
     spec = stored_spec(made.study())
-    seed, first = fresh_draws(spec, 5, None)
-    assert seed == spec.suite.seed and first >= spec.suite.draws
     per_draw = read(made, "validation_per_draw.csv")
     assert set(per_draw["set"]) == {"chosen", "initial", "paper-final"}
-    assert set(per_draw["draw"]).isdisjoint(range(spec.suite.draws))
+    # 20 by default, numbered from 200000: after the search's and the race's (from 100000).
+    assert sorted(set(per_draw["draw"])) == list(range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + 20))
+    confirmation = read(made, "confirmation.csv")
+    assert (confirmation["draws"] <= HOLDOUT_FIRST_DRAW - CONFIRM_FIRST_DRAW).all()
     diff = read(made, "validation_differences.csv").set_index("metric")
     a = per_draw[per_draw.set == "chosen"].set_index("draw")["MH"]
     b = per_draw[per_draw.set == "paper-final"].set_index("draw")["MH"]
     assert diff.loc["MH", "difference"] == pytest.approx((a - b).mean())
     assert diff.loc["MH", "ci95_low"] <= diff.loc["MH", "difference"] <= diff.loc["MH", "ci95_high"]
+    test = scipy.stats.ttest_rel(a, b)  # the pre-stated test, two-sided
+    assert diff.loc["MH", "p"] == pytest.approx(test.pvalue, rel=1e-9)
+    ci = test.confidence_interval()
+    assert (diff.loc["MH", "ci95_low"], diff.loc["MH", "ci95_high"]) == pytest.approx((ci.low, ci.high))
+    expected = ("no detectable difference" if ci.low <= 0 <= ci.high
+                else "better" if ci.low > 0 else "worse")
+    assert diff.loc["MH", "verdict"] == expected
+    rates = read(made, "validation_death_rates.csv").set_index("set")
+    chosen_deaths = per_draw[per_draw.set == "chosen"]["deaths"].sum()
+    assert rates.loc["chosen", "deaths"] == chosen_deaths
+    assert rates.loc["chosen", "rate 95% low"] <= rates.loc["chosen", "death rate"] <= rates.loc["chosen", "rate 95% high"]
+    page = (made.report / "index.html").read_text()
+    assert "On 20 held-out draws the chosen set has" in page
 
 
 def test_hypervolume_2d_by_hand():
@@ -144,7 +163,8 @@ def test_hypervolume_history_never_falls(made):
 def test_page_lists_every_table_and_image(made):
     text = (made.report / "index.html").read_text()
     for table_id in ("t-summary", "t-pareto", "t-env-chosen", "t-env-initial", "t-env-paper-final",
-                     "t-env-published-initial", "t-validation-differences", "t-trials"):
+                     "t-env-published-initial", "t-validation-differences", "t-validation-deaths",
+                     "t-confirmation", "t-trials"):
         assert f'id="{table_id}"' in text
     for name in FIGURES:
         assert f'src="{name}"' in text

@@ -46,7 +46,8 @@ def test_final_study_is_the_main_one():
     spec = load_study("final")
     assert spec.suite.envs == SUITE
     assert [(o.metric, o.direction) for o in spec.objectives] == [("MH", "maximize"), ("MWG", "minimize")]
-    assert "deaths" in spec.constraints
+    assert spec.constraints == {"death_rate": 0.10}
+    assert spec.confirm.reference == "paper-final" and spec.confirm.block * spec.confirm.blocks == 30
     searched = {p.name for p in spec.search}
     assert searched.isdisjoint({"h0", "tau_d", "fatigue"})  # the world stays fixed
     assert searched == {"tau_c", "tau_r", "attentional_limit", "stm_capacity", "ltm_capacity",
@@ -172,7 +173,7 @@ def test_docs_cover_every_key():
         for key in keys:
             full = key if not section else f"{section.replace('.*', '.NAME')}.{key}"
             assert key in documented or full in documented, f"{full} is not documented in {DOCS}"
-    for section in ("suite", "sampler", "selection"):
+    for section in ("suite", "sampler", "selection", "confirm"):
         for key in KEYS[section]:
             assert f"`{section}.{key}`" in text, f"`{section}.{key}` missing from {DOCS.name}"
     for key in KEYS["search.*"]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import pandas as pd
+import scipy.stats
 import pytest
 from optuna.trial import TrialState
 
@@ -36,7 +37,12 @@ def test_tiny_study_end_to_end(write_study, storage_url):
         stored = runs_frame(trial)
         cols = ["draw", "env", "MH", "MWG", "FH", "HSD", "NI", "WGFP", "died"]
         pd.testing.assert_frame_equal(stored[cols], direct[cols], check_dtype=False)
-        assert trial.constraints == {"deaths": float(direct.died.sum())}
+        # `deaths: 0` is judged as a rate: the one-sided 95 % Clopper–Pearson lower bound of
+        # k deaths in n runs (the Beta(k, n − k + 1) 5 % quantile), scaled back to runs.
+        k, n = int(direct.died.sum()), len(direct)
+        lower = scipy.stats.beta.ppf(0.05, k, n - k + 1) if k else 0.0
+        assert trial.constraints == {"deaths": pytest.approx(n * lower, abs=1e-9)}
+        assert (trial.constraints["deaths"] > 0) == (k > 0)
         assert trial.user_attrs["wall_time"] > 0
 
     feasible = {t.number for t in complete if t.constraints["deaths"] <= 0}

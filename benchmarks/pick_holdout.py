@@ -1,0 +1,95 @@
+"""Does the exported pick beat paper-final on draws no study used? (README, "Picks on fresh draws")
+
+For each sampler seed, the README's main job — `gw-tune --study final --trials 200` (search, then
+the confirmation race), in a fresh temporary journal — and then the race's pick, and for comparison
+the search's own rule-based pick (what `--no-confirm` exports), against paper-final on held-out
+draws, paired over draws with 95 % t intervals:
+
+    python benchmarks/pick_holdout.py                   # seeds 0 1 2, 30 held-out draws
+    python benchmarks/pick_holdout.py --seeds 0 --draws 10 --trials 50 --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+from reports import choose
+from reports._validate import validate
+from tuning import load_study, parse_study, run_race, run_study, trial_params
+
+
+def one_seed(seed: int, trials: int, draws: int, study: str) -> dict:
+    base = load_study(study)
+    data = base.to_dict()
+    data["sampler"]["seed"] = seed
+    data["name"] = f"{base.name}-seed{seed}"
+    spec = parse_study(data, source=f"{study} (sampler seed {seed})")
+    with tempfile.TemporaryDirectory() as tmp:
+        storage = str(Path(tmp) / "bench.journal")
+        t0 = time.perf_counter()
+        result = run_study(spec, storage_url=storage, trials=trials)
+        t1 = time.perf_counter()
+        race, pick = run_race(spec, result.study)
+        t2 = time.perf_counter()
+        unconfirmed = choose(result.study, spec.selection, confirmed=False)
+        row = {"seed": seed, "search_s": t1 - t0, "confirm_s": t2 - t1,
+               "ratio": (t2 - t0) / (t1 - t0), "pick": pick.trial, "confident": pick.confident,
+               "race_blocks": race.blocks_run, "unconfirmed": unconfirmed.number}
+        for label, trial in (("race", result.study.trials[pick.trial]), ("rule", unconfirmed)):
+            check = validate(spec, trial_params(trial), draws=draws)
+            diff = check.differences.set_index("metric")
+            rates = check.death_rates.set_index("set")
+            for metric in ("MH", "MWG"):
+                r = diff.loc[metric]
+                row[f"{label}_{metric}"] = [r.difference, r.ci95_low, r.ci95_high, r.verdict]
+            row[f"{label}_deaths"] = int(rates.loc["chosen", "deaths"])
+            row["paper_final_deaths"] = int(rates.loc["paper-final", "deaths"])
+            row["runs"] = int(rates.loc["chosen", "runs"])
+    return row
+
+
+def _cell(value: list) -> str:
+    mean, low, high, verdict = value
+    mark = {"better": " ✓", "worse": " ✗"}.get(verdict, "")
+    return f"{mean:+.3f} [{low:+.3f}, {high:+.3f}]{mark}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--trials", type=int, default=200)
+    parser.add_argument("--draws", type=int, default=30, help="held-out draws (default: 30)")
+    parser.add_argument("--study", default="final")
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args(argv)
+    rows = []
+    for seed in args.seeds:
+        rows.append(one_seed(seed, args.trials, args.draws, args.study))
+        print(f"seed {seed} done", file=sys.stderr, flush=True)
+    if args.json:
+        print(json.dumps(rows, indent=2, default=str))
+        return 0
+    print(f"Held-out: {args.draws} draws x 9 environments; pick − paper-final, paired over draws, "
+          f"95 % t interval (✓ better, ✗ worse)\n")
+    print("| seed | pick | MH | MWG | deaths pick / paper-final | search | race | total ÷ search |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        for label, name in (("rule", "search rule (unconfirmed)"), ("race", "race's pick")):
+            print(f"| {r['seed']} | {name}, trial {r['unconfirmed' if label == 'rule' else 'pick']} | "
+                  f"{_cell(r[f'{label}_MH'])} | {_cell(r[f'{label}_MWG'])} | "
+                  f"{r[f'{label}_deaths']} / {r['paper_final_deaths']} of {r['runs']} | "
+                  + (f"{r['search_s']:.1f} s | {r['confirm_s']:.1f} s | {r['ratio']:.2f} |"
+                     if label == "race" else " | | |"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,432 @@
+"""The confirmation race: re-measure the best search trials on fresh draws and keep the one that holds up.
+
+A search trial's values are means over the same few draws every trial saw; the best of many such
+noisy means is biased upwards (the winner's curse). The race (irace's and F-Race's idea, with
+paired t-tests) runs a handful of candidates — the top search trials by a noise-aware rule, and the
+study's baselines — on fresh confirmation draws in blocks, all on the same worlds and agent seeds,
+and drops after each block the candidates that are significantly worse. Everything it runs is
+stored in the study (one user attr per block), so a killed race resumes at its next block, and the
+report reads it back instead of re-simulating. docs/studies.md (`confirm`) states the rules.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import optuna
+import pandas as pd
+from optuna.trial import FrozenTrial, TrialState
+
+from agent import METRICS, prepare_environments, run_suite
+from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE, runs_frame, trial_params
+from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfirmSpec, StudySpec
+from tuning._stats import Paired, holm, mean_bounds, over_limit_p, paired, rate_bounds
+
+RACE_PREFIX = "race:"  # race:<id>:meta, race:<id>:block:<b>
+ATTR_PICK = "pick"  # the last finished race's pick: {"race": id, "trial": n, ...}
+
+
+@dataclasses.dataclass(frozen=True)
+class Candidate:
+    trial: int
+    origin: str
+    """"baseline NAME" or "search rank R"."""
+    search_score: float | None = None
+
+
+@dataclasses.dataclass
+class Entry:
+    """One candidate's state in the race after the blocks replayed so far."""
+
+    candidate: Candidate
+    per_draw: pd.DataFrame
+    """Index: confirmation draw; columns: the objectives' per-draw values, `deaths`, `runs`, and
+    the per-draw means of every metric."""
+    dropped_at: int | None = None
+    """The block (1-based) after which it was dropped."""
+    reason: str = ""
+    score: float = 0.0
+
+    @property
+    def trial(self) -> int:
+        return self.candidate.trial
+
+    @property
+    def deaths(self) -> int:
+        return int(self.per_draw["deaths"].sum())
+
+    @property
+    def runs(self) -> int:
+        return int(self.per_draw["runs"].sum())
+
+
+@dataclasses.dataclass
+class Race:
+    """A race replayed from its stored blocks: every candidate's runs, drops and the verdict."""
+
+    id: str
+    settings: ConfirmSpec
+    entries: list[Entry]
+    reference: int | None
+    blocks_run: int
+    complete_at_start: int
+    finished: bool = False
+
+    def entry(self, trial: int) -> Entry:
+        return next(e for e in self.entries if e.trial == trial)
+
+    @property
+    def alive(self) -> list[Entry]:
+        return [e for e in self.entries if e.dropped_at is None]
+
+
+@dataclasses.dataclass(frozen=True)
+class Pick:
+    """The race's winner and why; `confident` is False when no candidate is confidently within
+    every constraint (then the pick is the one with the lowest death rate)."""
+
+    race: str
+    trial: int
+    confident: bool
+    reason: str
+    blocks: int
+    draws: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# ----------------------------------------------------------------------------- candidates
+
+def per_draw_values(runs: pd.DataFrame, spec: StudySpec) -> pd.DataFrame:
+    """Per draw: the mean of every metric, `deaths`, `runs`, `death_rate` (what objectives use)."""
+    grouped = runs.groupby("draw")
+    frame = grouped[list(METRICS)].mean()
+    frame["deaths"] = grouped["died"].sum().astype(int)
+    frame["runs"] = grouped["died"].size()
+    frame["death_rate"] = frame["deaths"] / frame["runs"]
+    return frame
+
+
+def _signs(spec: StudySpec) -> list[tuple[str, float]]:
+    return [(o.metric, 1.0 if o.direction == "maximize" else -1.0) for o in spec.objectives]
+
+
+def score(spec: StudySpec, mine: pd.DataFrame, theirs: pd.DataFrame,
+          confidence: float) -> tuple[float, list[Paired]]:
+    """How confidently `mine` beats `theirs` in its worst objective: min over the objectives of the
+    paired t statistic of the improvement (positive = better), over their common units."""
+    common = mine.index.intersection(theirs.index)
+    comparisons = [paired(sign * mine.loc[common, metric], sign * theirs.loc[common, metric],
+                          confidence) for metric, sign in _signs(spec)]
+    return min(c.t for c in comparisons), comparisons
+
+
+def _search_units(trial: FrozenTrial, spec: StudySpec) -> pd.DataFrame:
+    """A trial's search runs as paired units: per draw, or per run when the suite has one draw."""
+    runs = runs_frame(trial)
+    if spec.suite.draws < 2:
+        runs = runs.assign(draw=range(len(runs)))
+    return per_draw_values(runs, spec)
+
+
+def select_candidates(study: optuna.Study, spec: StudySpec) -> tuple[list[Candidate], int | None]:
+    """The race's entrants and the reference trial's number (None without one).
+
+    The search trials are ranked by the race's own score on the search draws — how confidently each
+    beats the reference baseline in its worst objective, a paired t statistic, so a large lucky
+    difference on noisy draws counts for less than a steady one — and the top `candidates` enter,
+    with the study's baselines. Trials whose constraints the search judged confidently broken,
+    and repeats of a parameter set already in, stay out.
+    """
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    baselines: dict[str, FrozenTrial] = {}
+    for t in complete:
+        name = t.user_attrs.get(ATTR_BASELINE)
+        if name and name not in baselines:
+            baselines[name] = t
+    reference = baselines.get(spec.confirm.reference) if spec.confirm.reference else None
+    seen = {json.dumps(t.params, sort_keys=True) for t in baselines.values()}
+    pool = []
+    for t in complete:
+        key = json.dumps(t.params, sort_keys=True)
+        if t.user_attrs.get(ATTR_BASELINE) or key in seen or any(v > 0 for v in t.constraints.values()):
+            continue
+        seen.add(key)
+        pool.append(t)
+    units = {t.number: _search_units(t, spec) for t in pool}
+    against = (_search_units(reference, spec) if reference is not None
+               else _field(list(units.values())))
+    scored = sorted(((score(spec, units[t.number], against, spec.confirm.confidence)[0], t.number)
+                     for t in pool), key=lambda s: (-s[0], s[1]))
+    chosen = [Candidate(n, f"search rank {r + 1}", s)
+              for r, (s, n) in enumerate(scored[:spec.confirm.candidates])]
+    chosen += [Candidate(t.number, f"baseline {name}") for name, t in baselines.items()]
+    return chosen, reference.number if reference is not None else None
+
+
+def _field(frames: Sequence[pd.DataFrame]) -> pd.DataFrame:
+    """The per-unit mean over several candidates: the yardstick when the study has no reference."""
+    if not frames:
+        return pd.DataFrame()
+    stacked = pd.concat(frames)
+    return stacked.groupby(level=0).mean()
+
+
+# ----------------------------------------------------------------------------- replay
+
+def _race_id(candidates: list[Candidate], reference: int | None, settings: ConfirmSpec,
+             spec: StudySpec) -> str:
+    """Derived from what the race is (its entrants and rules, not its budget): the same search
+    state gives the same race, so a resumed or repeated command continues it."""
+    text = json.dumps({"candidates": [c.trial for c in candidates], "reference": reference,
+                       "settings": {**dataclasses.asdict(settings), "blocks": None},
+                       "fingerprint": spec.fingerprint}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _key(race: str, part: str) -> str:
+    return f"{RACE_PREFIX}{race}:{part}"
+
+
+def replay(spec: StudySpec, meta: dict[str, Any], blocks: list[dict[str, Any]],
+           budget: int) -> Race:
+    """The race's state after its stored blocks: the drops are recomputed from the stored runs,
+    block by block, so they never depend on when or where the blocks ran."""
+    settings = ConfirmSpec(**{**meta["settings"], "blocks": budget})
+    entries = [Entry(Candidate(**c), pd.DataFrame()) for c in meta["candidates"]]
+    race = Race(meta["id"], settings, entries, meta["reference"], 0, meta["complete_at_start"])
+    for number, block in enumerate(blocks, start=1):
+        for entry in race.alive:
+            runs = pd.DataFrame(block["runs"][str(entry.trial)])
+            frame = per_draw_values(runs, spec)
+            entry.per_draw = frame if entry.per_draw.empty else pd.concat([entry.per_draw, frame])
+        race.blocks_run = number
+        _eliminate(spec, race, number)
+        if _decided(race):
+            break
+    race.finished = _decided(race) or race.blocks_run >= budget
+    return race
+
+
+def _decided(race: Race) -> bool:
+    """One candidate (besides the reference, which always runs) is left, after at least a block."""
+    return race.blocks_run >= 1 and len([e for e in race.alive if e.trial != race.reference]) <= 1
+
+
+def _yardstick(race: Race) -> pd.DataFrame:
+    if race.reference is not None:
+        return race.entry(race.reference).per_draw
+    return _field([e.per_draw for e in race.alive])
+
+
+def _eliminate(spec: StudySpec, race: Race, block: int) -> None:
+    """After a block: drop the candidates confidently breaking a constraint, then those the leader
+    significantly dominates; each a Holm family at level 1 − confidence over that block's tests."""
+    alpha = 1.0 - race.settings.confidence
+    _update_scores(spec, race)
+    contenders = [e for e in race.alive if e.trial != race.reference]
+    broken = [_constraint_p(spec, e) for e in contenders]
+    for entry, (p, why), drop in zip(contenders, broken, holm([p for p, _ in broken], alpha)):
+        if drop:
+            entry.dropped_at, entry.reason = block, why
+    leader = max(race.alive, key=lambda e: (e.score, -e.trial))
+    others = [e for e in race.alive if e.trial not in (race.reference, leader.trial)]
+    pvalues = [_dominated_p(spec, leader, e) for e in others]
+    for entry, drop in zip(others, holm(pvalues, alpha)):
+        if drop:
+            entry.dropped_at, entry.reason = block, f"dominated by trial {leader.trial}"
+
+
+def _update_scores(spec: StudySpec, race: Race) -> None:
+    against = _yardstick(race)
+    for entry in race.alive:
+        entry.score = (0.0 if entry.trial == race.reference
+                       else score(spec, entry.per_draw, against, race.settings.confidence)[0])
+
+
+def _constraint_p(spec: StudySpec, entry: Entry) -> tuple[float, str]:
+    """The smallest p-value, over the constraints, of "this candidate breaks it" (Bonferroni)."""
+    tests = []
+    for name, limit in spec.constraints.items():
+        if name in DEATH_AGGREGATES:
+            tests.append((over_limit_p(entry.deaths, entry.runs, spec.rate_limit(name)),
+                          f"death rate above the limit ({entry.deaths} of {entry.runs} runs)"))
+        else:
+            values = entry.per_draw[name]
+            comparison = paired(values, [limit] * len(values))
+            tests.append((comparison.p_greater(), f"{name} above its limit {limit:g}"))
+    if not tests:
+        return 1.0, ""
+    p, why = min(tests)
+    return min(1.0, p * len(tests)), why
+
+
+def _dominated_p(spec: StudySpec, leader: Entry, entry: Entry) -> float:
+    """p-value of "the leader is better in some objective" when it is nowhere worse, else 1."""
+    common = entry.per_draw.index.intersection(leader.per_draw.index)
+    tests = [paired(sign * leader.per_draw.loc[common, m], sign * entry.per_draw.loc[common, m])
+             for m, sign in _signs(spec)]
+    if any(t.mean < 0 for t in tests):
+        return 1.0
+    return min(1.0, min(t.p_greater() for t in tests) * len(tests))
+
+
+# ----------------------------------------------------------------------------- verdict
+
+def within(spec: StudySpec, entry: Entry, confidence: float) -> bool:
+    """Every constraint confidently met on the confirmation runs (one-sided upper bounds)."""
+    for name, limit in spec.constraints.items():
+        if name in DEATH_AGGREGATES:
+            if rate_bounds(entry.deaths, entry.runs, confidence)[1] > spec.rate_limit(name):
+                return False
+        elif mean_bounds(entry.per_draw[name], confidence)[1] > limit:
+            return False
+    return True
+
+
+def verdict(spec: StudySpec, race: Race) -> Pick:
+    """Among the candidates still in: the best score of those confidently within the limits; if
+    there is none, the lowest death rate (or the best score, with no death constraint)."""
+    alive = race.alive
+    confident = [e for e in alive if within(spec, e, race.settings.confidence)]
+    draws = len(race.entry(alive[0].trial).per_draw)
+    if confident:
+        best = max(confident, key=lambda e: (e.score, -e.trial))
+        reason = (f"the best score of the {len(alive)} candidates left after {race.blocks_run} "
+                  f"block(s), confidently within the constraints")
+        if best.trial == race.reference:
+            reason = "no candidate beat the reference in every objective: the pick is the reference"
+        return Pick(race.id, best.trial, True, reason, race.blocks_run, draws)
+    if any(name in DEATH_AGGREGATES for name in spec.constraints):
+        best = min(alive, key=lambda e: (e.deaths / max(e.runs, 1), -e.score, e.trial))
+        reason = ("no candidate is confidently within the survival limit: the pick is the one "
+                  "with the lowest death rate")
+    else:
+        best = max(alive, key=lambda e: (e.score, -e.trial))
+        reason = "no candidate is confidently within the constraints: the pick has the best score"
+    return Pick(race.id, best.trial, False, reason, race.blocks_run, draws)
+
+
+# ----------------------------------------------------------------------------- running
+
+def race_blocks(study: optuna.Study, race: str) -> list[dict[str, Any]]:
+    attrs = study.user_attrs
+    blocks = []
+    while _key(race, f"block:{len(blocks) + 1}") in attrs:
+        blocks.append(attrs[_key(race, f"block:{len(blocks) + 1}")])
+    return blocks
+
+
+def load_race(study: optuna.Study, spec: StudySpec, race_id: str,
+              budget: int | None = None) -> Race | None:
+    meta = study.user_attrs.get(_key(race_id, "meta"))
+    if meta is None:
+        return None
+    budget = budget or int(meta["settings"]["blocks"])
+    return replay(spec, meta, race_blocks(study, race_id), budget)
+
+
+def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
+             log: Callable[[str], None] = lambda _: None) -> tuple[Race, Pick]:
+    """Start or continue the race of the study's current trials until it is decided or its budget
+    (`blocks`, default `confirm.blocks`) is spent; store and return the pick."""
+    settings = spec.confirm if blocks is None else dataclasses.replace(spec.confirm, blocks=blocks)
+    candidates, reference = select_candidates(study, spec)
+    if not candidates:
+        raise RuntimeError(f"study `{study.study_name}` has no complete trial to confirm")
+    race_id = _race_id(candidates, reference, settings, spec)
+    if _key(race_id, "meta") not in study.user_attrs:
+        complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+        study.set_user_attr(_key(race_id, "meta"), {
+            "id": race_id, "settings": dataclasses.asdict(settings), "reference": reference,
+            "candidates": [dataclasses.asdict(c) for c in candidates],
+            "complete_at_start": complete})
+    race = load_race(study, spec, race_id, settings.blocks)
+    assert race is not None
+    if race.blocks_run:
+        log(f"confirmation race {race_id}: resuming after block {race.blocks_run}")
+    while not race.finished:
+        _run_block(spec, study, race, log)
+        race = load_race(study, spec, race_id, settings.blocks)
+        assert race is not None
+        _log_block(race, log)
+    pick = verdict(spec, race)
+    study.set_user_attr(ATTR_PICK, pick.to_dict())
+    return race, pick
+
+
+def _run_block(spec: StudySpec, study: optuna.Study, race: Race, log: Callable[[str], None]) -> None:
+    number = race.blocks_run + 1
+    first = CONFIRM_FIRST_DRAW + race.blocks_run * race.settings.block
+    draws = range(first, first + race.settings.block)
+    log(f"confirmation block {number}/{race.settings.blocks}: {len(race.alive)} candidates on "
+        f"draws {draws[0]}–{draws[-1]}")
+    prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=draws)
+    trials = study.get_trials(deepcopy=False)
+    runs = {}
+    for entry in race.alive:
+        frame = run_suite(trial_params(trials[entry.trial]), iterations=spec.suite.iterations,
+                          draws=race.settings.block, seed=spec.suite.seed, envs=spec.suite.envs,
+                          first_draw=first)
+        runs[str(entry.trial)] = frame.to_dict(orient="list")
+    study.set_user_attr(_key(race.id, f"block:{number}"), {"draws": [draws[0], draws[-1]],
+                                                           "runs": runs})
+
+
+def _log_block(race: Race, log: Callable[[str], None]) -> None:
+    dropped = [e for e in race.entries if e.dropped_at == race.blocks_run]
+    for e in dropped:
+        log(f"  dropped trial {e.trial} ({e.candidate.origin}): {e.reason}")
+    if race.finished:
+        log(f"confirmation race decided after {race.blocks_run} block(s): "
+            f"{len(race.alive)} candidate(s) left")
+
+
+def stored_pick(study: optuna.Study) -> Pick | None:
+    """The pick of the study's last finished race, if any."""
+    data = study.user_attrs.get(ATTR_PICK)
+    return Pick(**data) if data else None
+
+
+def search_values(trial: FrozenTrial) -> dict[str, float]:
+    """A trial's aggregates on the search draws (what the search saw)."""
+    return dict(trial.user_attrs.get(ATTR_AGGREGATES, {}))
+
+
+def race_table(spec: StudySpec, study: optuna.Study, race: Race) -> pd.DataFrame:
+    """One row per candidate: search values, confirmed means with 95 % intervals, paired difference
+    to the reference, the block it was dropped at, its death rate with bounds, its score."""
+    trials = study.get_trials(deepcopy=False)
+    pick = stored_pick(study)
+    confidence = race.settings.confidence
+    against = _yardstick(race)
+    rows = []
+    for e in race.entries:
+        seen = search_values(trials[e.trial])
+        row: dict[str, Any] = {"trial": e.trial, "origin": e.candidate.origin,
+                               "pick": pick is not None and pick.race == race.id and pick.trial == e.trial,
+                               "status": f"dropped after block {e.dropped_at}: {e.reason}"
+                               if e.dropped_at else "in at the end",
+                               "draws": len(e.per_draw)}
+        for metric, _ in _signs(spec):
+            values = e.per_draw[metric]
+            low, high = mean_bounds(values, 0.975) if len(values) > 1 else (math.nan, math.nan)
+            row[f"search {metric}"] = seen.get(metric)
+            row[f"confirmed {metric}"] = float(values.mean())
+            row[f"{metric} 95% low"], row[f"{metric} 95% high"] = low, high
+            if e.trial != race.reference and len(against):
+                common = e.per_draw.index.intersection(against.index)
+                row[f"{metric} vs reference"] = float(values.loc[common].mean()
+                                                      - against.loc[common, metric].mean())
+        low, high = rate_bounds(e.deaths, e.runs, confidence)
+        row.update({"search deaths": seen.get("deaths"), "deaths": e.deaths, "runs": e.runs,
+                    "death rate": e.deaths / max(e.runs, 1), "rate lower": low, "rate upper": high,
+                    "within": within(spec, e, confidence), "score": e.score})
+        rows.append(row)
+    return pd.DataFrame(rows)
