@@ -11,7 +11,7 @@ from gw_tune._base import UsageError, command, log, read_storage
 
 def _stored(args: argparse.Namespace):
     """(study, its stored spec, the chosen trial) for report, validate and export."""
-    from reports import choose
+    from reports import choice_text, choose
     from tuning import load
     from tuning._run import stored_spec
 
@@ -20,7 +20,9 @@ def _stored(args: argparse.Namespace):
         spec = stored_spec(study)
     except ValueError as exc:
         raise RuntimeError(str(exc)) from None
-    return study, spec, choose(study, spec.selection, args.trial)
+    chosen = choose(study, spec.selection, args.trial)
+    log(args, f"trial {chosen.number}: {choice_text(study, spec, args.trial)}")
+    return study, spec, chosen
 
 
 @command

@@ -6,8 +6,8 @@ Compute first (`_data`, `_curves`, `_validate`, `_hypervolume`), then draw (`_pl
 
 from reports._export import export_document
 from reports._paper import published_table
-from reports._selection import NoFeasibleTrial, choose
+from reports._selection import NoFeasibleTrial, choice_text, choose
 from reports._tables import PAPER_COLUMNS, paper_table
 
-__all__ = ["PAPER_COLUMNS", "NoFeasibleTrial", "choose", "export_document", "paper_table",
+__all__ = ["PAPER_COLUMNS", "NoFeasibleTrial", "choice_text", "choose", "export_document", "paper_table",
            "published_table"]

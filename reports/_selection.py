@@ -80,8 +80,12 @@ def choice_text(study: optuna.Study, spec: StudySpec, trial_override: int | None
     pick = stored_pick(study)
     if pick is not None:
         caveat = "" if pick.confident else " (not confidently within the constraints)"
+        complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+        stale = (f"; the race saw the first {pick.trials} complete trials and the study now has "
+                 f"{complete}: gw-tune confirm confirms them all"
+                 if pick.trials and complete > pick.trials else "")
         return (f"the confirmation race's pick{caveat}: {pick.reason}; {pick.draws} fresh "
-                f"confirmation draws")
+                f"confirmation draws{stale}")
     return f"not confirmed (no confirmation race has run): {rule_text(spec)}"
 
 

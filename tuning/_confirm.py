@@ -96,6 +96,8 @@ class Pick:
     reason: str
     blocks: int
     draws: int
+    trials: int = 0
+    """COMPLETE trials in the study when the race started (its candidates came from those)."""
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -302,7 +304,8 @@ def verdict(spec: StudySpec, race: Race) -> Pick:
                   f"block(s), confidently within the constraints")
         if best.trial == race.reference:
             reason = "no candidate beat the reference in every objective: the pick is the reference"
-        return Pick(race.id, best.trial, True, reason, race.blocks_run, draws)
+        return Pick(race.id, best.trial, True, reason, race.blocks_run, draws,
+                    race.complete_at_start)
     if any(name in DEATH_AGGREGATES for name in spec.constraints):
         best = min(alive, key=lambda e: (e.deaths / max(e.runs, 1), -e.score, e.trial))
         reason = ("no candidate is confidently within the survival limit: the pick is the one "
@@ -310,7 +313,7 @@ def verdict(spec: StudySpec, race: Race) -> Pick:
     else:
         best = max(alive, key=lambda e: (e.score, -e.trial))
         reason = "no candidate is confidently within the constraints: the pick has the best score"
-    return Pick(race.id, best.trial, False, reason, race.blocks_run, draws)
+    return Pick(race.id, best.trial, False, reason, race.blocks_run, draws, race.complete_at_start)
 
 
 # ----------------------------------------------------------------------------- running
