@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import multiprocessing
+import os
 import signal
+import sys
 import threading
 import time
 import warnings
@@ -77,13 +80,25 @@ def _require_torch() -> None:
                           "(pip install torch; or choose tpe or nsga2)") from None
 
 
-def session_seeds(spec: StudySpec, existing: int, workers: int) -> list[int]:
-    """One sampler seed per worker, derived from the study seed, the worker and the trials so far.
+def session_seeds(spec: StudySpec, existing: int, workers: int, session: int = 0) -> list[int]:
+    """One sampler seed per worker, from the study seed, the trials so far, this session's place
+    among the storage's sessions (`session_rank`) and the worker's index.
 
-    A resumed study thus never replays the random start-up suggestions of its first session.
+    A resumed study thus never replays the random start-up suggestions of its first session, and
+    two sessions started at the same moment (two hosts) draw different seeds.
     """
-    return [int(np.random.SeedSequence([spec.sampler.seed, i, existing]).generate_state(1)[0])
-            for i in range(workers)]
+    return [int(np.random.SeedSequence([spec.sampler.seed, i, existing, session])
+                .generate_state(1)[0]) for i in range(workers)]
+
+
+def session_rank(attrs: dict[str, Any], key: str) -> int:
+    """A number no other session sees for itself: (sessions visible, place of `key` among them).
+
+    Read after this session's record is written: of two sessions racing, the later reader sees
+    more sessions, or both see both and their keys differ.
+    """
+    keys = sorted(k for k in attrs if k.startswith(SESSION_PREFIX))
+    return len(keys) * 1_000_003 + keys.index(key)
 
 
 def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optuna.Study:
@@ -152,6 +167,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
               log: Callable[[str], None] = lambda _: None,
               progress: Callable[[optuna.Study, float, int], None] | None = None) -> RunSummary:
     """Run `spec` until the study holds `trials` COMPLETE trials (across restarts and workers)."""
+    check_workers(workers)
     storage = open_storage(storage_url)
     study = prepare_study(spec, storage)
     reaped = reap_dead_trials(study)
@@ -167,19 +183,22 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
         log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): nothing to do")
         return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
     existing = len(study.get_trials(deepcopy=False))
-    seeds = session_seeds(spec, existing, workers)
     session_key = f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}"
-    session = provenance(trials=trials, workers=workers, worker_seeds=seeds)
+    # One shape from the first write: the workers and seeds are lists, filled in as they exist.
+    session = provenance(trials=trials, worker_count=workers, worker_seeds=[],
+                         **{SESSION_WORKERS: [worker_id()]})
+    study.set_user_attr(session_key, session)
+    seeds = session_seeds(spec, existing, workers, session_rank(study.user_attrs, session_key))
+    session["worker_seeds"] = seeds
     study.set_user_attr(session_key, session)
 
     def record_workers(ids: list[str]) -> None:  # lets the reaper judge trials of dead workers
-        study.set_user_attr(session_key, {**session, SESSION_WORKERS: ids})
+        study.set_user_attr(session_key, {**session, SESSION_WORKERS: [worker_id(), *ids]})
 
     _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
     with _graceful_interrupt(stop, log):
         if workers == 1:
-            record_workers([worker_id()])
             _optimize(spec, study, trials, seeds[0], log, stop, progress, start, before)
         else:
             _run_workers(spec, storage_url, study, trials, seeds, log, stop, record_workers,
@@ -190,24 +209,34 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     return _summary(study, done_before, start)
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""Ctrl-C, and what `kill`, `timeout` and systemd send: both stop the study the same way."""
+
+
 @contextlib.contextmanager
 def _graceful_interrupt(stop: Any, log: Callable[[str], None]) -> Iterator[None]:
-    """First Ctrl-C: set `stop`, so every worker finishes its trial and stops; a second one
-    interrupts at once (what is left RUNNING is failed on the way out)."""
+    """First Ctrl-C or SIGTERM: set `stop`, so every worker finishes its trial and stops; a second
+    one interrupts at once (what is left RUNNING is failed on the way out)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
-    def first(_signum, _frame) -> None:
-        stop.set()
-        log("interrupted: finishing the running trials (Ctrl-C again to stop at once)")
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+    def second(_signum, _frame) -> None:
+        raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, first)
+    def first(signum, _frame) -> None:
+        stop.set()
+        log(f"interrupted ({signal.Signals(signum).name}): finishing the running trials "
+            f"(Ctrl-C again to stop at once)")
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, second)
+
+    previous = {sig: signal.signal(sig, first) for sig in STOP_SIGNALS}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
@@ -245,20 +274,60 @@ def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
                             lambda s, _t: s.stop() if stop.is_set() else None]
     if progress is not None:
         callbacks.append(lambda s, _t: progress(s, start, before))
-    if count(study, TrialState.COMPLETE) < trials and not stop.is_set():
-        study.optimize(make_objective(spec, worker_id()), catch=(Exception,), callbacks=callbacks)
+    while count(study, TrialState.COMPLETE) < trials and not stop.is_set():
+        try:
+            study.optimize(make_objective(spec, worker_id()), catch=(Exception,), callbacks=callbacks)
+            return
+        except ValueError as exc:  # Optuna's tell, when another process failed the trial meanwhile
+            if not str(exc).startswith("Cannot tell a"):
+                raise
+            log(f"a trial of this worker was judged dead by another process and failed ({exc}); "
+                f"its retry is queued, this worker continues")
 
 
 def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: int,
-                 log: Callable[[str], None], stop: Any) -> None:
+                 log: Callable[[str], None], stop: Any, parent: int) -> None:
     """Entry point of a forked worker: its own storage connection and sampler.
 
-    Ctrl-C reaches the whole process group; the parent alone handles it (through `stop`).
+    It dies with its parent (SIGKILL from the kernel, whatever killed the parent); Ctrl-C and
+    SIGTERM reach the whole process group, and the parent alone handles them (through `stop`).
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    storage = open_storage(storage_url)
-    study = optuna.load_study(study_name=spec.name, storage=storage)
-    _optimize(spec, study, trials, seed, log, stop)
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    die_with_parent(parent)
+    try:
+        storage = open_storage(storage_url)
+        study = optuna.load_study(study_name=spec.name, storage=storage)
+        _optimize(spec, study, trials, seed, log, stop)
+    except Exception as exc:  # noqa: BLE001 — one line, not a multiprocessing traceback
+        log(f"{multiprocessing.current_process().name} stopped: {type(exc).__name__}: "
+            f"{' '.join(str(exc).split())}")
+        sys.exit(1)
+
+
+def die_with_parent(parent: int) -> None:
+    """PR_SET_PDEATHSIG: the kernel SIGKILLs this process when its parent ends (Linux)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(1)
+
+
+_PR_SET_PDEATHSIG = 1
+MAX_WORKERS_PER_CORE = 4
+
+
+def check_workers(workers: int) -> None:
+    """More worker processes than a few per core only add memory and contention."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cap = MAX_WORKERS_PER_CORE * cores
+    if not 1 <= workers <= cap:
+        raise ConfigError(f"--workers {workers}: must be between 1 and {cap} on this machine "
+                          f"({MAX_WORKERS_PER_CORE} per core, {cores} cores); for more, add hosts "
+                          f"on a shared PostgreSQL storage")
 
 
 def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, trials: int,
@@ -267,23 +336,30 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
                  progress: Callable[..., None] | None, start: float, before: int) -> None:
     """K processes (fork: they inherit the built environments and the compiled kernel)."""
     ctx = multiprocessing.get_context("fork")
-    procs = [ctx.Process(target=_worker_main, args=(spec, storage_url, trials, seed, log, stop),
+    procs = [ctx.Process(target=_worker_main,
+                         args=(spec, storage_url, trials, seed, log, stop, os.getpid()),
                          name=f"gw-tune-worker-{i}", daemon=False) for i, seed in enumerate(seeds)]
-    for p in procs:
-        p.start()
-    record_workers([worker_id(p.pid) for p in procs])
+    started: list[Any] = []
     try:
-        while any(p.is_alive() for p in procs):
-            for p in procs:
+        for p in procs:
+            try:
+                p.start()
+            except OSError as exc:
+                raise RuntimeError(f"cannot start worker {len(started) + 1} of {len(procs)} "
+                                   f"({exc.strerror or exc}); the started ones were stopped") from None
+            started.append(p)
+        record_workers([worker_id(p.pid) for p in started])
+        while any(p.is_alive() for p in started):
+            for p in started:
                 p.join(timeout=0.5)
-            if any(p.exitcode not in (None, 0) for p in procs):
+            if any(p.exitcode not in (None, 0) for p in started):
                 reap_dead_trials(study)
             if progress is not None:
                 progress(study, start, before)
     finally:  # normally every worker has stopped by itself; after a second Ctrl-C, not
-        for p in procs:
+        for p in started:
             if p.is_alive():
-                p.terminate()
+                p.kill()  # the workers ignore SIGTERM: the parent decides when they stop
             p.join()
         reap_dead_trials(study)  # a worker stopped mid-trial leaves nothing RUNNING
 

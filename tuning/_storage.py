@@ -11,11 +11,12 @@ from pathlib import Path
 import optuna
 import sqlalchemy.exc
 from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
-from optuna.storages.journal import JournalFileBackend
 from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
 from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WORKER
+from tuning._journal import (GuardedJournalBackend, JournalDamaged, locate_damage,
+                             looks_like_journal)
 from tuning._spec import ConfigError
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
@@ -46,12 +47,39 @@ def open_storage(url: str | None, *, create: bool = True) -> optuna.storages.Bas
         file = None if is_rdb(url) else Path(url)
     if file is not None and not create and not file.is_file():
         raise LookupError(f"no storage at {file} (give --storage, or run a study first)")
+    if file is not None:
+        check_storage_file(file, journal=not is_rdb(url))
     if is_rdb(url):
         return _rdb(url)
+    return _journal(file)
+
+
+def check_storage_file(file: Path, *, journal: bool) -> None:
+    """A storage path must be a regular file (or not exist yet) holding a journal or SQLite database."""
     if file.is_dir():
-        raise ConfigError(f"--storage {url!r}: is a directory; give a journal file path")
-    file.parent.mkdir(parents=True, exist_ok=True)
-    return JournalStorage(JournalFileBackend(str(file), lock_obj=FlockLock(f"{file}.lock")))
+        raise ConfigError(f"--storage {str(file)!r}: is a directory; give a journal file path")
+    if file.exists() and not file.is_file():
+        raise ConfigError(f"--storage {str(file)!r}: not a regular file (a device, pipe or socket)")
+    if not file.exists() or file.stat().st_size == 0:
+        return
+    if journal and not looks_like_journal(file):
+        raise ConfigError(f"--storage {str(file)!r}: this file is not an Optuna journal; "
+                          f"refusing to append to it (give a new or a journal file path)")
+    if not journal and file.open("rb").read(16) != b"SQLite format 3\x00":
+        raise ConfigError(f"--storage {str(file)!r}: this file is not an SQLite database")
+
+
+def _journal(file: Path) -> JournalStorage:
+    """The guarded journal: a torn tail is cut (one warning line), a record damaged mid-file refused."""
+    writable = (os.access(file, os.W_OK) if file.exists() else True) and \
+        os.access(file.parent if file.parent.exists() else Path("."), os.W_OK)
+    if writable:
+        file.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable)
+        return JournalStorage(backend)
+    except (ValueError, UnicodeDecodeError):  # Optuna's replay met a damaged record
+        raise JournalDamaged(locate_damage(file)) from None
 
 
 class FlockLock(BaseJournalFileLock):
@@ -116,22 +144,51 @@ def describe(url: str | None) -> str:
 # ----------------------------------------------------------------------------- worker liveness
 
 def worker_id(pid: int | None = None) -> str:
-    """host:pid:start-time of this process or of `pid` (start time guards against reused pids)."""
+    """host:machine:pid-namespace:pid:start-time of this process or of `pid`.
+
+    The hostname alone is shared by cloned VMs and by containers on the host's network; the boot
+    id (one per running kernel) and the PID namespace tell which process table `pid` belongs to,
+    and the start time guards against reused pids.
+    """
     pid = os.getpid() if pid is None else pid
-    return f"{socket.gethostname()}:{pid}:{_start_time(pid)}"
+    return f"{socket.gethostname()}:{_process_table()}:{pid}:{_start_time(pid)}"
+
+
+def _process_table() -> str:
+    """boot-id:pid-namespace-inode: equal for two processes exactly when they share a PID table."""
+    try:
+        boot = Path("/proc/sys/kernel/random/boot_id").read_text().strip()
+        namespace = os.stat("/proc/self/ns/pid").st_ino
+    except OSError:
+        return "?:?"
+    return f"{boot}:{namespace}"
 
 
 def _start_time(pid: int) -> str:
+    """Field 22 of /proc/PID/stat; "zombie" for a process that has exited but is not yet reaped
+    (in a container whose init reaps nothing, a killed worker stays one for good)."""
     try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return "zombie" if fields[0] == "Z" else fields[19]
     except (OSError, IndexError):
         return "?"
 
 
 def _alive(worker: str) -> bool:
-    host, pid_text, started = worker.rsplit(":", 2)
-    if host != socket.gethostname():
-        return True  # another host's worker: its RDB heartbeat decides
+    """False only when the worker's process is surely gone: same host, same PID table, no such
+    process (or another one under its pid). Workers elsewhere count as alive (the RDB heartbeat
+    judges them)."""
+    parts = worker.rsplit(":", 4)
+    if len(parts) == 5:
+        host, boot, namespace, pid_text, started = parts
+        if f"{boot}:{namespace}" != _process_table() or "?" in (boot, namespace):
+            return True
+    elif len(parts) == 3:  # written by gw-tune before the PID table was recorded
+        host, pid_text, started = parts
+    else:
+        return True
+    if host != socket.gethostname() or not pid_text.isdigit():
+        return True
     pid = int(pid_text)
     try:
         os.kill(pid, 0)
@@ -140,6 +197,18 @@ def _alive(worker: str) -> bool:
     except PermissionError:
         return True
     return started == "?" or _start_time(pid) == started
+
+
+def listed_workers(attrs: dict[str, object]) -> list[str]:
+    """The worker ids every session lists (a malformed record, such as an older gw-tune's count
+    written before its list, lists none)."""
+    out = []
+    for key, value in attrs.items():
+        workers = value.get(SESSION_WORKERS) if key.startswith(SESSION_PREFIX) and \
+            isinstance(value, dict) else None
+        if isinstance(workers, list):
+            out.extend(w for w in workers if isinstance(w, str))
+    return out
 
 
 def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[int]:
@@ -153,8 +222,7 @@ def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[
     reaped = []
     now = time.time()
     running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
-    listed = [w for key, value in study.user_attrs.items() if key.startswith(SESSION_PREFIX)
-              for w in (value.get(SESSION_WORKERS) or [])] if running else []
+    listed = listed_workers(study.user_attrs) if running else []
     any_worker_alive = any(_alive(w) for w in listed)
     for trial in running:
         worker = trial.user_attrs.get(ATTR_WORKER)

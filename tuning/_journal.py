@@ -1,0 +1,160 @@
+"""The journal file, guarded: a torn last record is cut off before anything is appended, a
+failed append leaves the file as it was, and a record damaged mid-file is refused by name.
+
+Optuna's `JournalFileBackend` skips a partial last line when it reads and appends after it when
+it writes, which buries the fragment mid-file, after which no command can read the file at all.
+A crash, a kill or a full disk during a write is what leaves such a fragment.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from optuna.storages.journal import JournalFileBackend
+from optuna.storages.journal._file import BaseJournalFileLock, get_lock_file
+from optuna.storages.journal._storage import JournalOperation
+
+from tuning._spec import ConfigError
+
+_TAIL_CHUNK = 1 << 16
+
+
+class JournalWriteError(OSError):
+    """An append failed (a full disk, a quota); the file was rolled back to its last record."""
+
+
+class JournalDamaged(ConfigError):
+    """A record in the middle of the journal is not valid: the file cannot be read as it is."""
+
+
+def warn(message: str) -> None:
+    print(f"warning: {message}", file=sys.stderr, flush=True)
+
+
+class GuardedJournalBackend(JournalFileBackend):
+    """`JournalFileBackend` that repairs a torn tail under the write lock and rolls back failed appends."""
+
+    def __init__(self, file_path: str, lock_obj: BaseJournalFileLock, *, writable: bool = True,
+                 on_repair: Callable[[str], None] = warn) -> None:
+        self._writable, self._on_repair = writable, on_repair
+        super().__init__(file_path, lock_obj=lock_obj)
+        if writable:
+            with get_lock_file(self._lock):
+                self._repair_tail()
+        else:  # a read-only storage: what is torn is ignored (Optuna's reader skips it), not cut
+            end, dropped = good_end(Path(file_path))
+            if dropped:
+                on_repair(f"{file_path}: {describe_fragment(dropped)} at byte {end} is ignored "
+                          f"(the file is read-only, so it is not cut off)")
+
+    def append_logs(self, logs: list[dict[str, Any]]) -> None:
+        text = "".join(json.dumps(log, separators=(",", ":")) + "\n" for log in logs).encode()
+        with get_lock_file(self._lock):
+            end = self._repair_tail()
+            try:
+                with open(self._file_path, "ab") as f:
+                    f.write(text)
+                    f.flush()
+                    os.fsync(f.fileno())
+            except OSError as exc:
+                _truncate(self._file_path, end)  # a partial record must not stay behind
+                raise JournalWriteError(exc.errno, f"cannot write the journal {self._file_path}: "
+                                        f"{exc.strerror or exc}; nothing was half-written (free "
+                                        f"space, then run the same command to continue)") from None
+
+    def _repair_tail(self) -> int:
+        """Cut a torn last record (the lock is held, so no append is in progress); the file's end."""
+        end, dropped = good_end(Path(self._file_path))
+        if dropped:
+            _truncate(self._file_path, end)
+            self._on_repair(f"{self._file_path}: cut off {describe_fragment(dropped)} at byte {end} "
+                            f"(left by a crash, a kill or a full disk during a write)")
+        return end
+
+
+def good_end(path: Path) -> tuple[int, bytes]:
+    """(offset after the last complete record, the bytes after it): a torn tail is a last line
+    without its newline, or a last line that is not valid JSON (a zero-filled block after a crash)."""
+    with open(path, "rb") as f:
+        size = f.seek(0, os.SEEK_END)
+        if size == 0:
+            return 0, b""
+        end = _last_newline(f, size) + 1  # 0 when there is none
+        if end < size:
+            f.seek(end)
+            return end, f.read()
+        if end == 0:
+            return 0, b""
+        start = _last_newline(f, end - 1) + 1
+        f.seek(start)
+        last = f.read(end - start)
+    try:
+        json.loads(last)
+    except ValueError:
+        return start, last
+    return end, b""
+
+
+def _last_newline(f, before: int) -> int:
+    """Offset of the last b"\\n" before `before`, or -1."""
+    pos = before
+    while pos > 0:
+        step = min(_TAIL_CHUNK, pos)
+        pos -= step
+        f.seek(pos)
+        found = f.read(step).rfind(b"\n")
+        if found >= 0:
+            return pos + found
+    return -1
+
+
+def _truncate(path: str, end: int) -> None:
+    with open(path, "r+b") as f:
+        f.truncate(end)
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def describe_fragment(fragment: bytes) -> str:
+    """'a torn record (1234 bytes, SET_TRIAL_STATE_VALUES of trial id 17)' — what was lost."""
+    what = []
+    if (m := re.search(rb'"op_code":\s*(\d+)', fragment)) is not None:
+        try:
+            what.append(JournalOperation(int(m[1])).name)
+        except ValueError:
+            pass
+    if (m := re.search(rb'"trial_id":\s*(\d+)', fragment)) is not None:
+        what.append(f"of trial id {int(m[1])}")
+    detail = f", {' '.join(what)}" if what else ""
+    return f"a torn record ({len(fragment)} bytes{detail})"
+
+
+def locate_damage(path: Path) -> str:
+    """Where the first invalid record of a journal is, for the refusal message."""
+    lines = 0
+    with open(path, "rb") as f:
+        for number, line in enumerate(f, start=1):
+            lines = number
+            try:
+                json.loads(line)
+            except ValueError:
+                return (f"{path}: record {number} is damaged (not valid JSON), with records after "
+                        f"it; gw-tune refuses to read or append to it. Keep a copy; the {number - 1} "
+                        f"records before it are intact (`head -n {number - 1}` gives them)")
+    return f"{path}: cannot be read as an Optuna journal ({lines} lines)"
+
+
+def looks_like_journal(path: Path) -> bool:
+    """An existing file is a journal if empty or if its first line is a JSON journal record."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    if not head:
+        return True
+    first = head.split(b"\n", 1)[0]
+    return re.match(rb'\{"op_code":\s*\d+', first) is not None
