@@ -11,6 +11,7 @@ from typing import Any, ClassVar
 import yaml
 
 from agent._text import did_you_mean
+from agent._yaml import load_yaml_file
 
 # World constants of MODEL.md §6: fixed, never tuned.
 ALPHA = 10.0  # magnitudes lie in [-ALPHA, ALPHA]
@@ -108,12 +109,7 @@ class Params:
     def from_yaml(cls, path: str | Path) -> Params:
         """Read a YAML file written by `to_yaml`, `gw-tune export` or by hand."""
         path = Path(path)
-        try:
-            data = yaml.safe_load(path.read_text())
-        except OSError as exc:
-            raise ValueError(f"{path}: cannot read ({exc.strerror})") from None
-        except yaml.YAMLError as exc:
-            raise ValueError(f"{path}: not valid YAML ({_first_line(exc)})") from None
+        data = load_yaml_file(path)
         try:
             return cls.from_mapping(data, source=str(path))
         except ValueError as exc:
@@ -149,6 +145,18 @@ _PRESET_VALUES["paper-final-literal"] = {**_PRESET_VALUES["paper-final"],
                                          "lambda_m": 1.5, "lambda_h": 2.0}
 
 
+MAX_ITERATIONS = 100_000
+MAX_CAPACITY = 1_000
+MAX_RATE = 1e6
+LIMITS: dict[str, float] = {
+    "iterations": MAX_ITERATIONS, "attentional_limit": MAX_CAPACITY,
+    "stm_capacity": MAX_CAPACITY, "ltm_capacity": MAX_CAPACITY,
+    **{name: MAX_RATE for name in ("fatigue", "beta_s", "beta_l", "lambda_l", "lambda_m",
+                                   "lambda_h", "eta")}}
+"""Upper limits (docs/studies.md): beyond them a run's arrays or its time are unbounded, and no
+value of the model needs them (MODEL.md §8's ranges end at 10 and 4.99)."""
+
+
 def _validate(p: Params) -> None:
     """Raise ValueError naming the field, the rule and the value for the first broken rule."""
     for f in dataclasses.fields(p):
@@ -165,6 +173,10 @@ def _validate(p: Params) -> None:
             if not math.isfinite(value):
                 raise ValueError(f"`{f.name}` must be finite, got {value!r}")
             object.__setattr__(p, f.name, float(value))
+    for name, limit in LIMITS.items():
+        if abs(getattr(p, name)) > limit:
+            raise ValueError(f"`{name}` must be at most {limit:g} (a documented limit), "
+                             f"got {getattr(p, name)!r}")
     rules = [
         ("iterations", p.iterations >= 1, "iterations >= 1"),
         ("attentional_limit", p.attentional_limit >= 1, "attentional_limit >= 1"),
@@ -188,7 +200,3 @@ def _validate(p: Params) -> None:
 
 def _fields_in(rule: str) -> list[str]:
     return [n for n in Params.field_names() if n in rule.replace("<", " ").replace(">", " ").split()]
-
-
-def _first_line(exc: Exception) -> str:
-    return " ".join(str(exc).split())

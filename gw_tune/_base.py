@@ -38,6 +38,13 @@ def study_spec(args: argparse.Namespace):
         raise UsageError(str(exc)) from None
 
 
+def check_suite_size(envs, draws: int, seed: int) -> None:
+    """--draws, --envs and --seed within the limits a study file must keep (memory included)."""
+    from tuning._limits import check_suite
+
+    check_suite(envs, draws, seed, lambda key, rule: UsageError(f"{key}: {rule}"), prefix="--")
+
+
 def read_storage(args: argparse.Namespace):
     """The storage of a command that only reads: it must exist already."""
     from tuning import open_storage

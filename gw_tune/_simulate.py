@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from gw_tune._base import UsageError, command, log
+from gw_tune._base import UsageError, check_suite_size, command, log
 
 
 def _load_params(spec: str):
@@ -55,6 +55,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    check_suite_size(envs, args.draws, args.seed)
     log(args, f"simulating {args.params}: {len(envs)} environments x {args.draws} draws, "
         f"T = {params.iterations}, seed {args.seed}")
     start = time.perf_counter()

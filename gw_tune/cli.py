@@ -144,6 +144,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         args.quiet = getattr(args, "quiet", False)
+        _one_line_warnings(args.quiet)
         handler = _COMMANDS.get(args.command) if args.command else _COMMANDS.get("run")
         if handler is None:
             build_parser().print_help(sys.stderr)
@@ -160,9 +161,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 — the one place that turns failures into exit 1
         if debug:
             raise
+        if isinstance(exc, _config_error()):  # a bad study file, name or storage, found late
+            print(f"Error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return 2
         kind = "" if isinstance(exc, (RuntimeError, LookupError, OSError)) else f"{type(exc).__name__}: "
         print(f"Error: {kind}{' '.join(str(exc).split())}", file=sys.stderr)
         return 1
+
+
+def _one_line_warnings(quiet: bool) -> None:
+    """Library warnings (Optuna's out-of-range baseline, …) as one `warning:` line; none with -q."""
+    import warnings
+
+    warnings.formatwarning = lambda message, *_args, **_kwargs: f"warning: {message}\n"
+    if quiet:
+        warnings.simplefilter("ignore")
+
+
+def _config_error() -> type[Exception] | tuple[()]:
+    """tuning's ConfigError, if tuning was imported (only then can one have been raised)."""
+    return getattr(sys.modules.get("tuning._spec"), "ConfigError", ())
 
 
 if __name__ == "__main__":

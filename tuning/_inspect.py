@@ -9,7 +9,9 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent._text import did_you_mean
 from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE
+from tuning._limits import check_name
 from tuning._run import ATTR_FINGERPRINT, ATTR_PROVENANCE, ATTR_SPEC
+from tuning._spec import ConfigError
 from tuning._storage import SESSION_PREFIX
 
 
@@ -28,7 +30,11 @@ def metric_names(study: optuna.Study) -> list[str]:
 
 
 def load(storage: optuna.storages.BaseStorage, name: str) -> optuna.Study:
-    names = [s.study_name for s in storage.get_all_studies()]
+    try:
+        check_name(name)
+    except ValueError as exc:
+        raise ConfigError(f"--study: {exc}") from None
+    names = [printable(s.study_name) for s in storage.get_all_studies()]
     if name not in names:
         hint = did_you_mean(name, names)
         where = f"; stored studies: {', '.join(sorted(names))}" if names else "; the storage holds no study"
@@ -36,12 +42,17 @@ def load(storage: optuna.storages.BaseStorage, name: str) -> optuna.Study:
     return optuna.load_study(study_name=name, storage=storage)
 
 
+def printable(name: str) -> str:
+    """A stored name as text that can be printed (a lone surrogate is shown escaped)."""
+    return name.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 def list_studies(storage: optuna.storages.BaseStorage) -> list[dict[str, Any]]:
     rows = []
     for frozen in sorted(storage.get_all_studies(), key=lambda s: s.study_name):
         trials = storage.get_all_trials(frozen._study_id, deepcopy=False)
         states = [t.state for t in trials]
-        rows.append({"study": frozen.study_name,
+        rows.append({"study": printable(frozen.study_name),
                      "complete": states.count(TrialState.COMPLETE),
                      "failed": states.count(TrialState.FAIL),
                      "running": states.count(TrialState.RUNNING),

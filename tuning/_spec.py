@@ -10,11 +10,13 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from agent import METRICS, SUITE, Params
 from agent._environment import parse_name
+from agent._params import MAX_ITERATIONS
 from agent._text import did_you_mean
+from agent._yaml import load_yaml_file
+from tuning._limits import (MAX_DESCRIPTION, MAX_DRAWS, MAX_SEED, check_name, check_sampler_options,
+                            check_suite)
 
 AGGREGATES: tuple[str, ...] = (*METRICS, "deaths")
 """What objectives and constraints can refer to: a metric's mean over all runs, or the death count."""
@@ -185,9 +187,9 @@ def load_study(study: str) -> StudySpec:
     """Parse and validate a study file (by name or path)."""
     path = resolve_study_path(study)
     try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({' '.join(str(exc).split())})") from None
+        data = load_yaml_file(path)  # size, alias and depth limits
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     return parse_study(data, source=str(path))
 
 
@@ -207,7 +209,20 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
         baselines=_parse_baselines(c, top.get("baselines", [])),
         selection=_parse_selection(c, top.get("selection", {}), objectives), path=source)
     _check_corners(c, spec)
+    _check_limits(c, spec)
     return spec
+
+
+def _check_limits(c: _Checker, spec: StudySpec) -> None:
+    """Name, sizes and sampler options within docs/studies.md's limits (tuning/_limits.py)."""
+    try:
+        check_name(spec.name)
+    except ValueError as exc:
+        raise c.fail("name", str(exc)) from None
+    if len(spec.description) > MAX_DESCRIPTION:
+        raise c.fail("description", f"must be at most {MAX_DESCRIPTION} characters")
+    check_suite(spec.suite.envs, spec.suite.draws, spec.suite.seed, c.fail)
+    check_sampler_options(spec.sampler.name, spec.sampler.options, c.fail)
 
 
 class _Checker:
@@ -250,10 +265,14 @@ class _Checker:
             raise self.fail(key, f"must be a non-empty string, got {m[key]!r}")
         return m[key]
 
-    def integer(self, m: dict, key: str, default: int, *, section: str, minimum: int) -> int:
+    def integer(self, m: dict, key: str, default: int, *, section: str, minimum: int,
+                maximum: int | None = None) -> int:
         value = m.get(key, default)
         if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
             raise self.fail(f"{section}.{key}", f"must be an integer >= {minimum}, got {value!r}")
+        if maximum is not None and value > maximum:
+            raise self.fail(f"{section}.{key}", f"must be at most {maximum} (a documented limit), "
+                            f"got {value!r}")
         return value
 
     def number(self, value: Any, key: str) -> float:
@@ -276,10 +295,12 @@ def _parse_suite(c: _Checker, data: Any) -> SuiteSpec:
             raise c.fail("suite.envs", str(exc)) from None
     defaults = SuiteSpec()
     return SuiteSpec(envs=tuple(envs),
-                     draws=c.integer(m, "draws", defaults.draws, section="suite", minimum=1),
+                     draws=c.integer(m, "draws", defaults.draws, section="suite", minimum=1,
+                                     maximum=MAX_DRAWS),
                      iterations=c.integer(m, "iterations", defaults.iterations, section="suite",
-                                          minimum=1),
-                     seed=c.integer(m, "seed", defaults.seed, section="suite", minimum=0))
+                                          minimum=1, maximum=MAX_ITERATIONS),
+                     seed=c.integer(m, "seed", defaults.seed, section="suite", minimum=0,
+                                    maximum=MAX_SEED))
 
 
 def _parse_fixed(c: _Checker, data: Any, iterations: int) -> Params:
@@ -415,7 +436,8 @@ def _parse_sampler(c: _Checker, data: Any) -> SamplerSpec:
     options = m.get("options", {}) or {}
     if not isinstance(options, dict):
         raise c.fail("sampler.options", f"must be a mapping of sampler arguments, got {options!r}")
-    return SamplerSpec(name=name, seed=c.integer(m, "seed", 0, section="sampler", minimum=0),
+    return SamplerSpec(name=name, seed=c.integer(m, "seed", 0, section="sampler", minimum=0,
+                                                 maximum=MAX_SEED),
                        options=dict(options))
 
 

@@ -1,0 +1,118 @@
+"""The bounds a study must keep (docs/studies.md, "Limits"): names, sizes, memory, sampler options.
+
+Checked when a study file is parsed, so a study past them is a configuration error (exit 2)
+before anything is stored, rather than a storage full of failed trials or a killed machine.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import re
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+from agent._environment import CACHE_SIZE, parse_name
+
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}")
+"""A study name: letters, digits and `._+-`, starting with a letter or digit, at most 100 long.
+It names a directory (`runs/<name>/report`), so no `/`, no `..`, nothing invisible."""
+MAX_DRAWS = 1_000
+MAX_ENVS = 100
+MAX_SIDE = 1_000
+MAX_MAGNITUDES = 1_000
+MAX_SEED = 2**32 - 1
+MAX_DESCRIPTION = 10_000
+MEMORY_SHARE = 0.8
+"""A suite whose environments would need more than this share of the memory available is refused."""
+
+Fail = Callable[[str, str], Exception]
+
+
+def check_name(name: str, *, where: str = "study") -> str:
+    """`name` if it is a valid study name, else ValueError naming the rule."""
+    if not isinstance(name, str) or NAME.fullmatch(name) is None:
+        shown = name.encode("utf-8", "backslashreplace").decode() if isinstance(name, str) else name
+        raise ValueError(f"{where} name {shown!r} is not allowed: use 1-100 letters, digits and "
+                         f"`._+-`, starting with a letter or digit")
+    return name
+
+
+def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail, prefix: str = "suite.") -> None:
+    """Draws, environment sizes and seed within their limits, and memory for the environments."""
+    envs = list(envs)
+    if len(envs) > MAX_ENVS or len(set(envs)) != len(envs):
+        raise fail(f"{prefix}envs", f"must list at most {MAX_ENVS} environments, each once")
+    for env in envs:
+        side, magnitudes = parse_name(env)
+        if side > MAX_SIDE or magnitudes > MAX_MAGNITUDES:
+            raise fail(f"{prefix}envs", f"{env}: at most ES{MAX_SIDE}M{MAX_MAGNITUDES} "
+                       f"(side <= {MAX_SIDE}, magnitudes <= {MAX_MAGNITUDES})")
+    if draws > MAX_DRAWS:
+        raise fail(f"{prefix}draws", f"must be at most {MAX_DRAWS}, got {draws}")
+    if seed > MAX_SEED:
+        raise fail(f"{prefix}seed", f"must be at most {MAX_SEED}, got {seed}")
+    need, have = suite_bytes(envs, draws), available_memory()
+    if have is not None and need > MEMORY_SHARE * have:
+        raise fail(f"{prefix}draws", f"{draws} draws of {len(envs)} environments need about "
+                   f"{need / 2**30:.1f} GiB for the environments; this machine has "
+                   f"{have / 2**30:.1f} GiB available: use fewer draws or smaller environments")
+
+
+def suite_bytes(envs: list[str], draws: int) -> int:
+    """Peak memory of building and keeping the suite's environments: each one holds its grid and
+    its satisfaction (N²·m doubles each); the cache keeps at most CACHE_SIZE of them, and each of
+    the builder threads holds three more arrays of one environment while it works."""
+    sizes = [side * side * m * 8 for side, m in map(parse_name, envs)]
+    if not sizes:
+        return 0
+    kept = sum(sorted(sizes * draws, reverse=True)[:CACHE_SIZE]) * 2
+    return kept + 3 * max(sizes) * (os.cpu_count() or 1)
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes (None where there is no such file)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def check_sampler_options(sampler: str, options: dict[str, Any], fail: Fail) -> None:
+    """Each option must be an argument of the sampler and of its default's type (an int where the
+    default is an int, …): a wrong type would otherwise fail every trial, not the file."""
+    import optuna
+
+    cls = {"tpe": optuna.samplers.TPESampler, "nsga2": optuna.samplers.NSGAIISampler,
+           "random": optuna.samplers.RandomSampler}.get(sampler)
+    if cls is None:  # gp: needs PyTorch to import its sampler; Optuna checks its arguments
+        return
+    params = inspect.signature(cls).parameters
+    for key, value in options.items():
+        where = f"sampler.options.{key}"
+        if key == "seed":
+            raise fail(where, "set the seed with `sampler.seed`")
+        if key not in params:
+            raise fail(where, f"not an argument of {cls.__name__}")
+        default = params[key].default
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, int):
+            ok = isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 10**9
+        elif isinstance(default, float):
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        elif isinstance(default, str):
+            ok = isinstance(value, str)
+        elif default is None:  # optional numbers (probabilities, …); objects are not for YAML
+            ok = isinstance(value, (int, float)) and not key.endswith("_func")
+        else:  # a callable or an object: not expressible in YAML
+            ok = False
+        if not ok:
+            kind = type(default).__name__ if default is not None else "a number"
+            raise fail(where, f"must be {kind} (as its default {default!r}), got {value!r}"
+                       + (" (0 to 1e9)" if isinstance(default, int) and not isinstance(default, bool)
+                          else ""))
