@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from gw_tune._base import UsageError, command, log, read_storage
+from gw_tune._base import UsageError, check_suite_size, command, log, read_storage
 
 
 def _stored(args: argparse.Namespace):
@@ -53,6 +53,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     if args.draws < 2:
         raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
     study, spec, chosen = _stored(args)
+    check_suite_size(spec.suite.envs, args.draws, args.seed or 0)
     result = validate(spec, trial_params(chosen), draws=args.draws, seed=args.seed)
     log(args, f"study `{study.study_name}`, trial {chosen.number}: draws {result.draws[0]}-"
         f"{result.draws[-1]} of seed {result.seed} (the study used draws 0-"
@@ -74,6 +75,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     """Write the chosen parameter set (with its provenance) as a YAML file."""
     from reports import export_document
+    from reports._export import RefusedOutput, write_export
 
     study, _, chosen = _stored(args)
     text = export_document(study, chosen)
@@ -81,7 +83,9 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(text, end="")
         return 0
     try:
-        Path(args.output).write_text(text)
+        write_export(Path(args.output), text)
+    except RefusedOutput as exc:
+        raise UsageError(str(exc)) from None
     except OSError as exc:
         raise RuntimeError(f"cannot write {args.output}: {exc.strerror or exc}") from None
     log(args, f"trial {chosen.number} of study `{study.study_name}` written to {args.output}")
@@ -95,6 +99,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
     import optuna_dashboard
 
+    from gw_tune._dashboard import read_only
     from tuning import load
 
     if not 0 < args.port < 65536:
@@ -107,7 +112,8 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
             pass
 
     try:
-        server = make_server("127.0.0.1", args.port, optuna_dashboard.wsgi(storage), handler_class=Quiet)
+        server = make_server("127.0.0.1", args.port, read_only(optuna_dashboard.wsgi(storage), args.port),
+                             handler_class=Quiet)
     except OSError as exc:
         raise RuntimeError(f"cannot listen on 127.0.0.1:{args.port}: {exc.strerror or exc}") from None
     print(f"http://127.0.0.1:{args.port}/dashboard/studies/{study_id}", flush=True)

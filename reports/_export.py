@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from datetime import datetime, timezone
+from pathlib import Path
 
 import optuna
 import yaml
 from optuna.trial import FrozenTrial
 
+from reports._files import write_text
 from tuning import metric_names, trial_params
+
+HEADER = "# gw-tune parameter set:"
 
 
 def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
@@ -26,6 +30,23 @@ def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "gw_tune": __version__,
     }
-    header = (f"# gw-tune parameter set: study {study.study_name}, trial {trial.number}.\n"
+    header = (f"{HEADER} study {study.study_name}, trial {trial.number}.\n"
               f"# Use with `gw-tune simulate --params FILE` or under a study's `fixed:`.\n")
     return header + yaml.safe_dump({**params.to_dict(), "provenance": provenance}, sort_keys=False)
+
+
+class RefusedOutput(ValueError):
+    """The export's target is something other than an earlier export: it is not replaced."""
+
+
+def write_export(path: Path, text: str) -> None:
+    """Write `text` to `path`, replacing only a missing file or an earlier gw-tune export."""
+    if path.exists():
+        if not path.is_file():
+            raise RefusedOutput(f"-o {path}: not a regular file")
+        with open(path, "rb") as f:
+            head = f.read(len(HEADER))
+        if head != HEADER.encode():
+            raise RefusedOutput(f"-o {path}: the file exists and is not a gw-tune export; refusing "
+                                f"to replace it (remove it or choose another name)")
+    write_text(path, text)

@@ -16,6 +16,7 @@ from reports import _plots as plots
 from reports._curves import alive_average, record_series
 from reports._data import (PAPER_SETS, environment_tables, pareto_table, paper_set,
                            summary_table, trials_table)
+from reports._files import spreadsheet_safe, write_text, write_with
 from reports._html import Section, page, table_html
 from reports._validate import Validation, validate
 from tuning._objective import ATTR_BASELINE
@@ -52,11 +53,11 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     notes: list[str] = []
 
     def csv(frame: pd.DataFrame, name: str) -> None:
-        frame.to_csv(out / name, index=False)
+        write_with(out / name, lambda tmp: spreadsheet_safe(frame).to_csv(tmp, index=False))
         files.append(name)
 
     def png(fig: Figure, name: str) -> None:
-        fig.savefig(out / name, dpi=DPI)
+        write_with(out / name, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
         files.append(name)
 
     names = metric_names(study)
@@ -101,8 +102,8 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
 
     sections = _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_env,
                          importances is not None, check, names, chosen_params)
-    (out / "index.html").write_text(page(f"gw-tune report: study {study.study_name}",
-                                         spec.description, sections))
+    write_text(out / "index.html", page(f"gw-tune report: study {study.study_name}",
+                                        spec.description, sections))
     files.append("index.html")
     return Report(out, files, chosen, notes)
 
