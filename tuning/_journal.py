@@ -64,9 +64,11 @@ class GuardedJournalBackend(JournalFileBackend):
                     os.fsync(f.fileno())
             except OSError as exc:
                 _truncate(self._file_path, end)  # a partial record must not stay behind
-                raise JournalWriteError(exc.errno, f"cannot write the journal {self._file_path}: "
-                                        f"{exc.strerror or exc}; nothing was half-written (free "
-                                        f"space, then run the same command to continue)") from None
+                error = JournalWriteError(f"cannot write the journal {self._file_path}: "
+                                          f"{exc.strerror or exc}; nothing was half-written (free "
+                                          f"space, then run the same command to continue)")
+                error.errno = exc.errno
+                raise error from None
 
     def _repair_tail(self) -> int:
         """Cut a torn last record (the lock is held, so no append is in progress); the file's end."""

@@ -283,6 +283,10 @@ def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
                 raise
             log(f"a trial of this worker was judged dead by another process and failed ({exc}); "
                 f"its retry is queued, this worker continues")
+        except AssertionError as exc:  # Optuna's optimize masks a failed tell (a full disk) this way
+            if isinstance(exc.__context__, OSError):
+                raise exc.__context__ from None
+            raise
 
 
 def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: int,
