@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from agent._environment import CACHE_SIZE, parse_name
+from agent._environment import parse_name
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}")
 """A study name: letters, digits and `._+-`, starting with a letter or digit, at most 100 long.
@@ -61,14 +61,13 @@ def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail, prefix: 
 
 
 def suite_bytes(envs: list[str], draws: int) -> int:
-    """Peak memory of building and keeping the suite's environments: each one holds its grid and
-    its satisfaction (N²·m doubles each); the cache keeps at most CACHE_SIZE of them, and each of
-    the builder threads holds three more arrays of one environment while it works."""
+    """Peak memory of building the suite's environments: each holds its grid and its satisfaction
+    (N²·m doubles each), and `prepare_environments` holds every one of them until all are built
+    (its cache then keeps at most CACHE_SIZE); each builder thread holds three more arrays."""
     sizes = [side * side * m * 8 for side, m in map(parse_name, envs)]
     if not sizes:
         return 0
-    kept = sum(sorted(sizes * draws, reverse=True)[:CACHE_SIZE]) * 2
-    return kept + 3 * max(sizes) * (os.cpu_count() or 1)
+    return 2 * sum(sizes) * draws + 3 * max(sizes) * (os.cpu_count() or 1)
 
 
 def available_memory() -> int | None:
