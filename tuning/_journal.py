@@ -56,7 +56,7 @@ class GuardedJournalBackend(JournalFileBackend):
     def append_logs(self, logs: list[dict[str, Any]]) -> None:
         text = "".join(json.dumps(log, separators=(",", ":")) + "\n" for log in logs).encode()
         with get_lock_file(self._lock):
-            end = self._repair_tail()
+            end = self._repair_tail(parse_last=False)  # a crash mid-append leaves no newline
             try:
                 with open(self._file_path, "ab") as f:
                     f.write(text)
@@ -70,9 +70,9 @@ class GuardedJournalBackend(JournalFileBackend):
                 error.errno = exc.errno
                 raise error from None
 
-    def _repair_tail(self) -> int:
+    def _repair_tail(self, *, parse_last: bool = True) -> int:
         """Cut a torn last record (the lock is held, so no append is in progress); the file's end."""
-        end, dropped = good_end(Path(self._file_path))
+        end, dropped = good_end(Path(self._file_path), parse_last=parse_last)
         if dropped:
             _truncate(self._file_path, end)
             self._on_repair(f"{self._file_path}: cut off {describe_fragment(dropped)} at byte {end} "
@@ -80,9 +80,10 @@ class GuardedJournalBackend(JournalFileBackend):
         return end
 
 
-def good_end(path: Path) -> tuple[int, bytes]:
+def good_end(path: Path, *, parse_last: bool = True) -> tuple[int, bytes]:
     """(offset after the last complete record, the bytes after it): a torn tail is a last line
-    without its newline, or a last line that is not valid JSON (a zero-filled block after a crash)."""
+    without its newline, or (with `parse_last`) a last line that is not valid JSON (a zero-filled
+    block after a crash)."""
     with open(path, "rb") as f:
         size = f.seek(0, os.SEEK_END)
         if size == 0:
@@ -91,8 +92,8 @@ def good_end(path: Path) -> tuple[int, bytes]:
         if end < size:
             f.seek(end)
             return end, f.read()
-        if end == 0:
-            return 0, b""
+        if end == 0 or not parse_last:
+            return end, b""
         start = _last_newline(f, end - 1) + 1
         f.seek(start)
         last = f.read(end - start)
