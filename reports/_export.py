@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from datetime import datetime, timezone
+from pathlib import Path
 
 import optuna
 import yaml
 from optuna.trial import FrozenTrial
 
+from reports._files import write_text
 from tuning import metric_names, stored_pick, trial_params
+
+HEADER = "# gw-tune parameter set:"
 
 
 def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
@@ -27,7 +31,7 @@ def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "gw_tune": __version__,
     }
-    header = (f"# gw-tune parameter set: study {study.study_name}, trial {trial.number}.\n"
+    header = (f"{HEADER} study {study.study_name}, trial {trial.number}.\n"
               f"# Use with `gw-tune simulate --params FILE` or under a study's `fixed:`.\n")
     return header + yaml.safe_dump({**params.to_dict(), "provenance": provenance}, sort_keys=False)
 
@@ -38,3 +42,20 @@ def _confirmation(study: optuna.Study, trial: FrozenTrial) -> str:
         return "no: not the confirmation race's pick"
     return (f"yes: the pick of confirmation race {pick.race} ({pick.draws} draws"
             f"{'' if pick.confident else ', not confidently within the constraints'})")
+
+
+class RefusedOutput(ValueError):
+    """The export's target is something other than an earlier export: it is not replaced."""
+
+
+def write_export(path: Path, text: str) -> None:
+    """Write `text` to `path`, replacing only a missing file or an earlier gw-tune export."""
+    if path.exists():
+        if not path.is_file():
+            raise RefusedOutput(f"-o {path}: not a regular file")
+        with open(path, "rb") as f:
+            head = f.read(len(HEADER))
+        if head != HEADER.encode():
+            raise RefusedOutput(f"-o {path}: the file exists and is not a gw-tune export; refusing "
+                                f"to replace it (remove it or choose another name)")
+    write_text(path, text)
