@@ -56,7 +56,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
                            f"last failure: {last_failure(result.study)}")
     if not args.no_confirm:
-        _confirm(args, spec, result.study, blocks=None)
+        from tuning import NothingToConfirm
+
+        try:
+            _confirm(args, spec, result.study, blocks=None)
+        except NothingToConfirm as exc:  # the search itself is done: say so, and no pick
+            log(args, f"no confirmation race: {exc}")
     return 0
 
 

@@ -1,6 +1,6 @@
 """The search: YAML studies, the Optuna objective, storage, workers and stored-study queries."""
 
-from tuning._confirm import Pick, Race, load_race, race_table, run_race, stored_pick
+from tuning._confirm import NothingToConfirm, Pick, Race, load_race, race_table, run_race, stored_pick
 from tuning._inspect import StudyNotFound, feasible, list_studies, load, metric_names, summary
 from tuning._objective import aggregate, evaluate, make_objective, runs_frame, trial_params
 from tuning._run import RunSummary, StudyMismatch, build_sampler, prepare_study, run_study
@@ -9,7 +9,7 @@ from tuning._spec import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, ConfigError, S
 from tuning._stats import paired, rate_bounds, rate_interval
 from tuning._storage import DEFAULT_STORAGE, describe, open_storage
 
-__all__ = ["CONFIRM_FIRST_DRAW", "HOLDOUT_FIRST_DRAW", "Pick", "Race", "load_race", "paired",
+__all__ = ["CONFIRM_FIRST_DRAW", "HOLDOUT_FIRST_DRAW", "NothingToConfirm", "Pick", "Race", "load_race", "paired",
            "race_table", "rate_bounds", "rate_interval", "run_race", "stored_pick",
            "DEFAULT_STORAGE", "ConfigError", "RunSummary", "StudyMismatch", "StudyNotFound",
            "StudySpec", "aggregate", "build_sampler", "describe", "evaluate", "feasible",

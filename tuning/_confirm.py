@@ -31,6 +31,10 @@ RACE_PREFIX = "race:"  # race:<id>:meta, race:<id>:block:<b>
 ATTR_PICK = "pick"  # the last finished race's pick: {"race": id, "trial": n, ...}
 
 
+class NothingToConfirm(RuntimeError):
+    """No trial can enter the race (none complete, or all confidently over a constraint)."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Candidate:
     trial: int
@@ -342,7 +346,8 @@ def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
     settings = spec.confirm if blocks is None else dataclasses.replace(spec.confirm, blocks=blocks)
     candidates, reference = select_candidates(study, spec)
     if not candidates:
-        raise RuntimeError(f"study `{study.study_name}` has no complete trial to confirm")
+        raise NothingToConfirm(f"study `{study.study_name}` has nothing to confirm: no complete trial "
+                               f"that the search did not judge confidently over a constraint")
     race_id = _race_id(candidates, reference, settings, spec)
     if _key(race_id, "meta") not in study.user_attrs:
         complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))

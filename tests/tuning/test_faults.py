@@ -147,7 +147,8 @@ def test_torn_journal_tail_is_cut_with_one_warning_and_resumes(write_study, tmp_
     url = tmp_path / "torn.journal"
     path = write_study()
     name = yaml.safe_load(path.read_text())["name"]
-    args = ["--study", path, "--trials", 4, "--storage", url, "-q"]
+    # No race: the journal's last record is then trial 3's result.
+    args = ["--study", path, "--trials", 4, "--storage", url, "-q", "--no-confirm"]
     assert finish(args, tmp_path)[0] == 0  # a process of its own: it is dead when the run resumes
     size = url.stat().st_size
     os.truncate(url, size - 40)  # the last record (trial 3's result) loses its end
