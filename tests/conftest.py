@@ -1,10 +1,26 @@
-"""Shared test helpers: the gw-tune CLI run in-process."""
+"""Shared test helpers: the gw-tune CLI run in-process; outside programs that tests need."""
 
 from __future__ import annotations
+
+import os
+from typing import NoReturn
 
 import pytest
 
 from gw_tune.cli import main
+
+
+def in_ci() -> bool:
+    """True under CI, which sets `CI=true` (GitHub, GitLab and most others do)."""
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+def missing(what: str, how: str) -> NoReturn:
+    """A test's outside program is absent: skip the test with how to get it; under CI, fail it."""
+    reason = f"needs {what}; {how}"
+    if in_ci():
+        pytest.fail(f"{reason}; CI=true requires it", pytrace=False)
+    pytest.skip(reason)
 
 
 def one_line_error(err: str) -> str:

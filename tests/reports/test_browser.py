@@ -15,26 +15,42 @@ from pathlib import Path
 
 import pytest
 
-webdriver = pytest.importorskip("selenium.webdriver")
+from tests.conftest import missing
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-CHROMEDRIVER = shutil.which("chromedriver")
+# Checked before the session's study (`made`) is built, so a machine without a browser skips at once.
+pytestmark = pytest.mark.usefixtures("chromium")
+
+
+@pytest.fixture(scope="session")
+def chromium() -> tuple[str, str]:
+    """Paths of Chromium and chromedriver; skipped (failed under CI) when either is missing."""
+    try:
+        import selenium  # noqa: F401
+    except ImportError:
+        missing("selenium", "pip install -e '.[test]'")
+    binary = shutil.which("chromium") or shutil.which("chromium-browser")
+    driver = shutil.which("chromedriver")
+    if not (binary and driver):
+        absent = ", ".join(n for n, p in (("chromium", binary), ("chromedriver", driver)) if not p)
+        missing(f"Chromium and chromedriver on the PATH (not found: {absent})",
+                "on Debian: apt-get install chromium chromium-driver")
+    return binary, driver
 
 
 @pytest.fixture
-def browser(tmp_path):
-    if not (CHROMIUM and CHROMEDRIVER):
-        pytest.fail("the browser test needs Debian's chromium and chromium-driver (see .ci/run)")
+def browser(chromium, tmp_path):
+    from selenium import webdriver
     from selenium.webdriver.chrome.options import Options
     from selenium.webdriver.chrome.service import Service
 
+    binary, driver_path = chromium
     options = Options()
-    options.binary_location = CHROMIUM
+    options.binary_location = binary
     for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
                  f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1366,900"):
         options.add_argument(flag)
-    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    driver = webdriver.Chrome(service=Service(driver_path), options=options)
     yield driver
     driver.quit()
 

@@ -10,8 +10,10 @@ from pathlib import Path
 
 import optuna
 import pytest
+import sqlalchemy
 import yaml
 
+from tests.conftest import missing
 
 PG_URL = os.environ.get("GW_TUNE_TEST_PG", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
 
@@ -58,13 +60,24 @@ def gw_tune_subprocess(*args: str, cwd: Path, **kwargs) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
 
 
+def _connect(url: str) -> tuple[optuna.storages.RDBStorage | None, str]:
+    """The storage at `url`, or None and the first line of why not."""
+    try:
+        return optuna.storages.RDBStorage(url), ""
+    except ImportError:
+        return None, "psycopg2 is not installed: pip install -e '.[postgres]'"
+    except sqlalchemy.exc.OperationalError as exc:
+        return None, str(exc.orig or exc).strip().splitlines()[0]
+
+
 @pytest.fixture
 def pg_url():
     """The PostgreSQL test database; studies made by the test are deleted afterwards."""
-    try:
-        storage = optuna.storages.RDBStorage(PG_URL)
-    except Exception as exc:  # noqa: BLE001
-        pytest.fail(f"PostgreSQL at {PG_URL} is required for this test: {exc}")
+    storage, problem = _connect(PG_URL)
+    if storage is None:
+        missing(f"a PostgreSQL server at {PG_URL} ({problem})",
+                "on Debian: apt-get install postgresql, and a database `test` that user `postgres` "
+                "reaches from 127.0.0.1 without a password; or set GW_TUNE_TEST_PG to another URL")
     before = {s.study_name for s in storage.get_all_studies()}
     yield PG_URL
     for s in storage.get_all_studies():
