@@ -1,4 +1,4 @@
-"""The global-workspace agent of Garrido-Merchán, Molina and Mendoza (2020), as MODEL.md fixes it.
+"""The global-workspace agent of Garrido-Merchán, Molina and Mendoza (2020): docs/model.md in code.
 
 Importable without Optuna: environments, parameters, one run, and the nine-environment suite.
 """

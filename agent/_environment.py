@@ -1,4 +1,4 @@
-"""Grids of magnitudes and the nine-environment suite (MODEL.md §1–2), built bit for bit by contract."""
+"""Grids of magnitudes and the nine-environment suite (docs/model.md §1–2), built bit for bit."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ class Environment:
     draw: int
     env_seed: int
     agent_seed: int
-    """The agent seed MODEL.md §1 pairs with this (seed, draw, N, m)."""
+    """The agent seed docs/model.md §1 pairs with this (seed, draw, N, m)."""
 
     @property
     def side(self) -> int:
@@ -72,16 +72,16 @@ def derive_seeds(seed: int, draw: int, side: int, magnitudes: int) -> tuple[int,
 
 
 def build_grid(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray, np.ndarray]:
-    """The grid and preference ids of MODEL.md §1.2–1.4, RNG calls in the contract's order."""
+    """The grid and preference ids of docs/model.md §1.2–1.4, RNG calls in the contract's order."""
     rng = np.random.default_rng(env_seed)
     raw = rng.standard_normal((side, side, magnitudes))
     # Each layer filtered on its own: sigma 0 on the magnitude axis skips it, and gives the same
     # numbers as a 2-D filter per layer, faster (tests/agent/test_environment.py checks that).
     smooth = gaussian_filter(raw, sigma=(SIGMA, SIGMA, 0), mode="reflect")
     lo, hi = smooth.min(axis=(0, 1)), smooth.max(axis=(0, 1))
-    grid = -ALPHA + 2 * ALPHA * (smooth - lo) / (hi - lo)  # MODEL.md's formula, left to right
+    grid = -ALPHA + 2 * ALPHA * (smooth - lo) / (hi - lo)  # §1.3's formula, left to right
     # It gives exactly -ALPHA at the minimum, but 2α·d/d can round to α ± 1 ulp at the maximum:
-    # pin the maximum so that each layer reaches exactly ±ALPHA, as the contract also says.
+    # pin the maximum so that each layer reaches exactly ±ALPHA [D1].
     grid[smooth == hi] = ALPHA
     pref_ids = rng.integers(0, 4, size=magnitudes)
     return grid, pref_ids
@@ -110,7 +110,7 @@ def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
 
 
 def build_environment(name: str, seed: int, draw: int) -> Environment:
-    """Build (uncached) the environment of MODEL.md §1 for (seed, draw, N, m)."""
+    """Build (uncached) the environment of docs/model.md §1 for (seed, draw, N, m)."""
     side, magnitudes = parse_name(name)
     env_seed, agent_seed = derive_seeds(seed, draw, side, magnitudes)
     grid, pref_ids = build_grid(env_seed, side, magnitudes)

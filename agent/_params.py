@@ -1,4 +1,4 @@
-"""The agent's parameters (MODEL.md §6): one frozen dataclass, validated in one place."""
+"""The agent's parameters (docs/model.md §6): one frozen dataclass, validated in one place."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import yaml
 
 from agent._text import did_you_mean
 
-# World constants of MODEL.md §6: fixed, never tuned.
+# World constants of docs/model.md §6: fixed, never tuned.
 ALPHA = 10.0  # magnitudes lie in [-ALPHA, ALPHA]
 SIGMA = 3.0  # Gaussian smoothing of the grid
 KAPPA = 10.0  # happiness gain divisor: dh = f / KAPPA
@@ -25,7 +25,7 @@ RATE_SD = 0.001  # standard deviation of the learning-rate draw N(lambda, RATE_S
 
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """Every tunable parameter of the global-workspace agent (MODEL.md §6)."""
+    """Every tunable parameter of the global-workspace agent (docs/model.md §6)."""
 
     iterations: int = 100
     """T, the number of iterations of a run."""
@@ -144,7 +144,7 @@ _PRESET_VALUES: dict[str, dict[str, int | float]] = {
                         attentional_limit=2, stm_capacity=5, beta_s=1.5, ltm_capacity=6,
                         beta_l=4.0, lambda_l=0.05, lambda_m=0.15, lambda_h=0.2, eta=0.05),
 }
-# The printed learning rates 1.5 and 2 (MODEL.md [A25]), kept for comparison.
+# The printed learning rates 1.5 and 2 (docs/model.md [A25]), kept for comparison.
 _PRESET_VALUES["paper-final-literal"] = {**_PRESET_VALUES["paper-final"],
                                          "lambda_m": 1.5, "lambda_h": 2.0}
 

@@ -1,4 +1,4 @@
-"""Preference functions p_k: [-10, 10] → [0, 10], 0 the worst (MODEL.md §2)."""
+"""Preference functions p_k: [-10, 10] → [0, 10], 0 the worst (docs/model.md §2)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ def neg_sin(x: np.ndarray) -> np.ndarray:
 
 _BY_ID = (abs_sin, abs_cos, sin, neg_sin)
 PREFERENCES: tuple[str, ...] = tuple(f.__name__ for f in _BY_ID)
-"""Names by preference id (MODEL.md §1.4: 0 abs_sin, 1 abs_cos, 2 sin, 3 neg_sin)."""
+"""Names by preference id (docs/model.md §1.4: 0 abs_sin, 1 abs_cos, 2 sin, 3 neg_sin)."""
 
 
 def preference_values(grid: np.ndarray, pref_ids: np.ndarray) -> np.ndarray:

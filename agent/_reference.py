@@ -1,4 +1,4 @@
-"""The readable definition of one run: MODEL.md §4, step by step, in plain Python.
+"""The readable definition of one run: docs/model.md §4, step by step, in plain Python.
 
 `agent._kernel` is the compiled version of this file. Both draw from the agent's generator in the
 same order and add floating-point numbers in the same order (see `lane_sum`), so for the same seed

@@ -1,4 +1,4 @@
-"""Run one agent in one environment and compute its metrics (MODEL.md §5)."""
+"""Run one agent in one environment and compute its metrics (docs/model.md §5)."""
 
 from __future__ import annotations
 

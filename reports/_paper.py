@@ -22,7 +22,8 @@ def published_table(preset: str) -> pd.DataFrame:
     """The paper's per-environment table for a preset, in the paper's layout, with a MEAN row.
 
     A row counts as a death when NI < T. The final-set table has no MEAN row in the paper: like the
-    initial one it is recomputed from the rows (the paper's MEAN rows carry slips, MODEL.md [A27]).
+    initial one it is recomputed from the rows (the paper's MEAN rows carry slips: docs/model.md
+    [A27]).
     """
     name, T = PUBLISHED[preset]
     rows = paper_tables().query("table == @name and row_key != 'MEAN'")

@@ -176,9 +176,9 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
              else '<p class="note">Not enough trials to compute importances.</p>'),
         Section("curves", "Happiness and weighted goodness over time")
         .image("curves.png", "Happiness and weighted goodness over iterations, chosen vs the paper's sets")
-        .text("Averaged over the agents alive at each iteration (MODEL.md [A21]), over the study's "
-              "environments and draws; the band spans the 25th to 75th percentile; the bottom panel "
-              "shows the share still alive.", note=True),
+        .text("Averaged over the agents alive at each iteration (docs/model.md [A21]), over the "
+              "study's environments and draws; the band spans the 25th to 75th percentile; the "
+              "bottom panel shows the share still alive.", note=True),
         Section("path", "A path")
         .image("path.png", "Heat map of the first magnitude with the chosen agent's path"),
         Section("trials", "All trials").table(trials, "t-trials", tall=True),

@@ -1,5 +1,5 @@
 # The main study: Optuna in place of the paper's one-at-a-time hand tuning.
-# The agent's mind is tuned over MODEL.md §8's ranges; the world (h0, tau_d, fatigue) stays fixed.
+# The agent's mind is tuned over docs/model.md §8's ranges; the world (h0, tau_d, fatigue) is fixed.
 name: final
 description: >-
   Maximise mean happiness and minimise mean weighted goodness over the nine environments

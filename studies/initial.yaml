@@ -1,4 +1,5 @@
-# The paper's initial parameter set as a single-trial study (MODEL.md §6; the paper's Table initial_param_eval).
+# The paper's initial parameter set as a single-trial study (docs/model.md §6; the paper's Table
+# initial_param_eval).
 name: initial
 description: The paper's initial parameters on the suite, T = 100, for comparison.
 suite:

@@ -1,4 +1,4 @@
-"""The grid contract of MODEL.md §1: seeds, smoothing, scaling, preference ids, the suite."""
+"""The grid contract of docs/model.md §1: seeds, smoothing, scaling, preference ids, the suite."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ SIZES = {name: parse_name(name) for name in SUITE}
 
 
 def contract_grid(seed: int, draw: int, side: int, magnitudes: int):
-    """MODEL.md §1.1-1.4 written out again, independently of agent._environment."""
+    """docs/model.md §1.1-1.4 written out again, independently of agent._environment."""
     env_ss, agent_ss = np.random.SeedSequence([seed, draw, side, magnitudes]).spawn(2)
     env_seed = int(env_ss.generate_state(1, np.uint32)[0])
     agent_seed = int(agent_ss.generate_state(1, np.uint32)[0])

@@ -1,4 +1,4 @@
-"""The helper mechanisms of the step loop (MODEL.md §3-4), in agent._reference and agent._kernel.
+"""The helpers of the step loop (docs/model.md §3-4), in agent._reference and agent._kernel.
 
 Every case is small enough to check by hand; the kernel helpers (numba functions, callable from
 Python with numpy arrays) are held to the same expectations as the reference ones.

@@ -1,4 +1,4 @@
-"""Parameters (MODEL.md §6): the presets, validation, YAML, replace, immutability."""
+"""Parameters (docs/model.md §6): the presets, validation, YAML, replace, immutability."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from agent import Params
 
-# MODEL.md §6, column by column.
+# docs/model.md §6, column by column.
 TABLE = {
     "initial": dict(iterations=100, h0=5, fatigue=0.1, tau_d=2, tau_c=3, tau_r=4,
                     attentional_limit=2, stm_capacity=3, beta_s=2, ltm_capacity=2, beta_l=4,

@@ -1,4 +1,4 @@
-"""Preference functions p_k (MODEL.md §2): values at hand-known points, ranges, lookup by id."""
+"""Preference functions p_k (docs/model.md §2): values at hand-known points, ranges, ids."""
 
 from __future__ import annotations
 

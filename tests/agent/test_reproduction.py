@@ -1,9 +1,9 @@
-"""The suite means land where MODEL.md §6 says a faithful implementation lands (slow: many draws).
+"""The suite means land where docs/model.md §6 expects an implementation to land (slow: many draws).
 
 Bands are centred on our measurement with suite seed 0 (initial, T = 100, 30 draws: MH 8.380,
 MWG 1.979, FH 8.99, HSD 1.53, NI 93.6, deaths 10.0 %; paper-final, T = 500, 10 draws: MH 9.381,
-MWG 1.852, HSD 0.897, deaths 6.7 %) and wide enough to hold MODEL.md's expected values where those
-are within a few standard errors.
+MWG 1.852, HSD 0.897, deaths 6.7 %) and wide enough to hold the expected values of docs/model.md
+§6 where those are within a few standard errors.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def test_initial_set_means(initial_table, metric, low, high):
 
 
 def test_initial_set_deaths_are_early(initial_table):
-    """The paper's single death came at iteration 18; MODEL.md expects deaths around 15-25."""
+    """The paper's single death came at iteration 18; docs/model.md §6 expects most before 30."""
     dead = initial_table[initial_table["died"]]
     assert dead["NI"].median() < 50
 

@@ -1,4 +1,4 @@
-"""simulate and run_suite (MODEL.md §5, §8): determinism, seeds, the suite's table."""
+"""simulate and run_suite (docs/model.md §5, §8): determinism, seeds, the suite's table."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The step loop (MODEL.md §4-5) in hand-built worlds where every quantity can be worked out by hand.
+"""The step loop (docs/model.md §4-5) in hand-built worlds where every quantity can be worked out.
 
 A world whose magnitude k feels the same c_k in every cell makes f = c_k* − 5 known at each step,
 whatever the agent does. With m = 1, ω = 1 and WG_t = 10 − c. With m = 2 and the layers at 5 ± x,
@@ -198,7 +198,7 @@ def valid_tuples(position, side, m):
 
 
 def remembered_before_each_step(tuples, fs, p):
-    """Keys in STM ∪ LTM at the start of each step, by MODEL.md §4.12 [A13-A15]."""
+    """Keys in STM ∪ LTM at the start of each step, by docs/model.md §4.12 [A13-A15]."""
     stm, ltm, out = [], [], []
     for t, (key, f) in enumerate(zip(tuples, fs), start=1):
         out.append({b[0] for b in stm + ltm})
