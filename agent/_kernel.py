@@ -1,28 +1,69 @@
 """The compiled step loop: `agent._reference` step for step, in numba.
 
-Same numbering, same random stream, same order of floating-point additions; only the data
-structures differ (fixed arrays instead of lists), so both give identical series for a seed.
+Same numbered steps, helpers of the same names (inlined by numba), the same random stream and the
+same order of floating-point additions; only the data structures differ (fixed arrays instead of
+lists), so both loops return identical `Trace`s for a seed.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from agent._params import (ATTENTION_FLOOR, H_MAX, KAPPA, MODULE_FLOOR, RATE_SD, REWARD_CENTRE,
                            Params)
-from agent._reference import CRITICAL, GOOD, LANES, MODULE_ORDERS, RISK
+from agent._reference import ATT, CRITICAL, GOOD, LANES, LTM, MODULE_ORDERS, RISK, STM, Trace
 
 _DR = np.array([-1, 1, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, -1, 1], dtype=np.int64)
 _ORDERS = np.array(MODULE_ORDERS, dtype=np.int64)
+_NO_SKIP = np.zeros(1, dtype=np.int64)
 
 
-def pack(p: Params) -> np.ndarray:
-    """The parameters as the float vector the kernel reads (order of `_P_*` below)."""
-    return np.array([p.h0, p.fatigue, p.tau_d, p.tau_c, p.tau_r, p.attentional_limit,
-                     p.stm_capacity, p.beta_s, p.ltm_capacity, p.beta_l, p.lambda_l, p.lambda_m,
-                     p.lambda_h, p.eta], dtype=np.float64)
+class KernelParams(NamedTuple):
+    """The `Params` the step loop reads, as a record numba compiles (floats and ints typed)."""
+
+    h0: float
+    fatigue: float
+    tau_d: float
+    tau_c: float
+    tau_r: float
+    attentional_limit: int
+    stm_capacity: int
+    beta_s: float
+    ltm_capacity: int
+    beta_l: float
+    lambda_l: float
+    lambda_m: float
+    lambda_h: float
+    eta: float
+
+    @classmethod
+    def of(cls, p: Params) -> KernelParams:
+        """The record of `p`; fixed Python types, so every call hits the same compiled signature."""
+        return cls(*(int(getattr(p, name)) if name in Params.INTEGER_FIELDS else
+                     float(getattr(p, name)) for name in cls._fields))
+
+
+class Memory(NamedTuple):
+    """One memory: beliefs (keys[n], fs[n], ts[n]) for n < count[0], oldest first.
+
+    One slot more than the capacity: a belief is inserted before the eviction it may cause.
+    """
+
+    keys: np.ndarray
+    fs: np.ndarray
+    ts: np.ndarray
+    count: np.ndarray
+
+
+def run_kernel(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
+               rng: np.random.Generator, iterations: int) -> Trace:
+    """`run_reference`, compiled: the same arguments, the same `Trace`."""
+    row, col = start
+    return _run(satisfaction, row, col, KernelParams.of(p), rng, iterations)
 
 
 _warm = False
@@ -34,19 +75,127 @@ def warm_up() -> None:
     if not _warm:
         sat = np.full((3, 3, 1), 5.0)
         sat.setflags(write=False)  # environments are read-only: the same compiled signature
-        out = [np.empty(1) for _ in range(2)] + [np.empty(1, dtype=np.int64) for _ in range(4)]
-        run_kernel(sat, 1, 1, pack(Params()), np.random.default_rng(0), 1, *out)
+        run_kernel(sat, (1, 1), Params(), np.random.default_rng(0), 1)
         _warm = True
 
 
+@njit(cache=True)
+def new_memory(capacity: int) -> Memory:
+    return Memory(np.zeros(capacity + 1, dtype=np.int64), np.zeros(capacity + 1),
+                  np.zeros(capacity + 1, dtype=np.int64), np.zeros(1, dtype=np.int64))
+
+
+@njit(cache=True)
+def _run(sat, row, col, p, rng, iterations):
+    """One agent for up to `iterations` steps; the series cut to NI (see `run_reference`)."""
+    side, m = sat.shape[0], sat.shape[2]
+    K = 4 * m
+    limit = p.attentional_limit
+    w = np.full(K, 1.0 / K)
+    W = np.full(3, 1.0 / 3)
+    h = p.h0
+    stm, ltm = new_memory(p.stm_capacity), new_memory(p.ltm_capacity)
+    valid = np.zeros(4, dtype=np.bool_)
+    selected = np.zeros(limit, dtype=np.int64)
+    a, s, l, g = np.zeros(limit), np.zeros(limit), np.zeros(limit), np.zeros(limit)
+    omega, goodness = np.zeros(m), np.zeros(m)
+    log = Trace(np.empty(iterations), np.empty(iterations), np.empty(iterations, dtype=np.int64),
+                np.empty(iterations, dtype=np.int64), np.empty(iterations, dtype=np.int64),
+                np.empty(iterations, dtype=np.int64))
+    ni = iterations
+
+    for t in range(1, iterations + 1):
+        regime = regime_of(h, p)
+        h_pre = h
+        # 1. Perception: the valid moves.
+        for d in range(4):
+            valid[d] = 0 <= row + _DR[d] < side and 0 <= col + _DC[d] < side
+        # 2. Attention selection.
+        if regime == CRITICAL:
+            n = _top_attention(w, valid, m, limit, rng, selected)
+        else:
+            n = _sample_attention(w, valid, m, limit, rng, selected)
+        # 3. Attention importance.
+        for j in range(n):
+            a[j] = w[selected[j]]
+        total = lane_sum(a, 0, n)
+        for j in range(n):
+            a[j] /= total
+        # 4. Memory lookup (memories as before this step).
+        for j in range(n):
+            s[j] = _recall(stm, selected[j])
+            l[j] = 2.0 * _recall(ltm, selected[j])
+        # 5. Raw scores.
+        for j in range(n):
+            g[j] = W[ATT] * a[j] + W[STM] * s[j] + W[LTM] * l[j]
+        # 6. Rectify.
+        _rectify(g, n)
+        # 7. f_h by regime.
+        _feeling(g, n, regime)
+        # 8. Conscious decision.
+        j_star = _categorical(g, n, rng.random())
+        i_star = selected[j_star]
+        d_star, k_star = i_star // m, i_star % m
+        # 9. Move and evaluate.
+        row += _DR[d_star]
+        col += _DC[d_star]
+        f = sat[row, col, k_star] - REWARD_CENTRE
+        # 10. Happiness.
+        h = min(max(h + f / KAPPA - p.fatigue, 0.0), H_MAX)
+        # 11. Death: finish this step, then stop.
+        dead = h < p.tau_d
+        # 12. Memories, each with its own threshold.
+        if abs(f) > p.beta_s:
+            _remember_short(stm, i_star, f, t, p.stm_capacity)
+        if abs(f) > p.beta_l:
+            _remember_long(ltm, i_star, f, t, p.ltm_capacity)
+        # 13. Attention learning on the executed tuple.
+        if regime == CRITICAL:
+            r = min(max(1.0 - (h_pre - p.tau_d) / (p.tau_c - p.tau_d), 0.0), 1.0)
+        else:
+            rate = (p.lambda_l if abs(f) <= p.beta_s else p.lambda_m if abs(f) <= p.beta_l
+                    else p.lambda_h)
+            r = max(rate + RATE_SD * rng.standard_normal(), 0.0)
+        if f != 0:
+            _learn_attention(w, i_star, sign(f) * r)
+        # 14. Module learning, in a fresh random order.
+        order = int(rng.random() * 6)
+        for q in range(3):
+            module = _ORDERS[order, q]
+            credit = _module_credit(module, f, s[j_star], l[j_star])
+            if credit != 0:
+                _learn_module(W, module, p.eta * credit)
+        # 15. Log happiness and weighted goodness (updated w, new position).
+        for k in range(m):
+            omega[k] = w[k] + w[m + k] + w[2 * m + k] + w[3 * m + k]
+            goodness[k] = omega[k] * (H_MAX - sat[row, col, k])
+        log.happiness[t - 1] = h
+        log.wg[t - 1] = lane_sum(goodness, 0, m)
+        log.row[t - 1] = row
+        log.col[t - 1] = col
+        log.executed[t - 1] = i_star
+        log.regime[t - 1] = regime
+        if dead:
+            ni = t
+            break
+    return Trace(log.happiness[:ni], log.wg[:ni], log.row[:ni], log.col[:ni], log.executed[:ni],
+                 log.regime[:ni])
+
+
 @njit(cache=True, inline="always")
-def _sign(x: float) -> float:
+def sign(x: float) -> float:
     return 1.0 if x > 0 else -1.0 if x < 0 else 0.0
 
 
 @njit(cache=True, inline="always")
-def _lane_sum(x, lo, hi):
-    """`lane_sum(x[lo:hi])` of the reference: LANES interleaved partial sums."""
+def regime_of(h, p) -> int:
+    """good h ≥ τr; risk τc < h < τr; critical h ≤ τc [A5]."""
+    return GOOD if h >= p.tau_r else CRITICAL if h <= p.tau_c else RISK
+
+
+@njit(cache=True, inline="always")
+def lane_sum(x, lo, hi):
+    """The reference's `lane_sum(x[lo:hi])`: LANES interleaved partial sums."""
     s0 = s1 = s2 = s3 = 0.0
     n = lo
     while n + LANES <= hi:
@@ -64,43 +213,27 @@ def _lane_sum(x, lo, hi):
     return (s0 + s1) + (s2 + s3)
 
 
-@njit(cache=True)
-def _pick(x, lo, hi, target, skip, n_skip):
-    """Index in [lo, hi) whose running sum first exceeds target (entries in skip count as 0).
-
-    Returns (index, residual target); on rounding overflow the last positive entry.
-    """
-    running = 0.0
-    last = -1
+@njit(cache=True, inline="always")
+def running_sum(x, lo, hi):
+    """The reference's `running_sum(x[lo:hi])`: left to right."""
+    total = 0.0
     for n in range(lo, hi):
-        v = x[n]
-        for s in range(n_skip):
-            if skip[s] == n:
-                v = 0.0
-        if target < running + v:
-            return n, target - running
-        running += v
-        if v > 0:
-            last = n
-    v = x[last]
-    return last, v
+        total += x[n]
+    return total
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _sample_attention(w, valid, m, limit, rng, selected):
-    """Two-stage weighted sampling without replacement; fills `selected`, returns the count."""
+    """Two-stage weighted sampling without replacement [A8]; fills `selected`, returns the count."""
     block = np.zeros(4)
     left = np.zeros(4, dtype=np.int64)
     for d in range(4):
         if valid[d]:
-            block[d] = _lane_sum(w, d * m, (d + 1) * m)
+            block[d] = lane_sum(w, d * m, (d + 1) * m)
             left[d] = m
     n_take = min(limit, left[0] + left[1] + left[2] + left[3])
     for j in range(n_take):
-        total = 0.0
-        for d in range(4):
-            total += block[d]
-        d, target = _pick(block, 0, 4, rng.random() * total, selected, 0)
+        d, target = _pick(block, 0, 4, rng.random() * running_sum(block, 0, 4), selected, 0)
         i, _ = _pick(w, d * m, (d + 1) * m, target, selected, j)
         selected[j] = i
         left[d] -= 1
@@ -108,14 +241,32 @@ def _sample_attention(w, valid, m, limit, rng, selected):
     return n_take
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _pick(x, lo, hi, target, skip, n_skip):
+    """Index in [lo, hi) whose running sum first exceeds target (entries in skip[:n_skip] count 0).
+
+    Returns (index, residual target); on rounding overflow the last positive entry.
+    """
+    running = 0.0
+    last = -1
+    for n in range(lo, hi):
+        v = 0.0 if _in(skip, n_skip, n) else x[n]
+        if target < running + v:
+            return n, target - running
+        running += v
+        if v > 0:
+            last = n
+    return last, x[last]
+
+
+@njit(cache=True, inline="always")
 def _top_attention(w, valid, m, limit, rng, selected):
-    """Top-A valid tuples by weight, ties broken at random; returns the count."""
-    n_cand = 0
+    """The top-A valid tuples by weight, ties broken at random [A32]; returns the count."""
+    n_candidates = 0
     for d in range(4):
         if valid[d]:
-            n_cand += m
-    n_take = min(limit, n_cand)
+            n_candidates += m
+    n_take = min(limit, n_candidates)
     for j in range(n_take):
         best = -1.0
         ties = 0
@@ -139,207 +290,131 @@ def _top_attention(w, valid, m, limit, rng, selected):
 
 @njit(cache=True, inline="always")
 def _in(array, n, value) -> bool:
-    for s in range(n):
-        if array[s] == value:
+    for q in range(n):
+        if array[q] == value:
             return True
     return False
 
 
-@njit(cache=True)
-def _recall(keys, fs, count, key) -> float:
-    for n in range(count):
-        if keys[n] == key:
-            return _sign(fs[n])
+@njit(cache=True, inline="always")
+def _recall(memory, key) -> float:
+    """sign(f) of the belief with this key, 0 if there is none."""
+    for n in range(memory.count[0]):
+        if memory.keys[n] == key:
+            return sign(memory.fs[n])
     return 0.0
 
 
-@njit(cache=True)
-def _remove(keys, fs, ts, count, n) -> int:
+@njit(cache=True, inline="always")
+def _rectify(g, n):
+    """Keep positive scores (negatives to 0); if none is positive, shift so the lowest is 1e−9."""
+    positive = False
+    low = g[0]
+    for j in range(n):
+        positive = positive or g[j] > 0
+        low = min(low, g[j])
+    for j in range(n):
+        g[j] = max(g[j], 0.0) if positive else g[j] - low + 1e-9
+
+
+@njit(cache=True, inline="always")
+def _feeling(g, n, regime):
+    """f_h: good unchanged; risk best ×2, worst ×0.5; critical best 1, rest 0 (first wins ties)."""
+    if regime == GOOD:
+        return
+    best = worst = 0
+    for j in range(1, n):
+        if g[j] > g[best]:
+            best = j
+        if g[j] < g[worst]:
+            worst = j
+    if regime == CRITICAL:
+        for j in range(n):
+            g[j] = 1.0 if j == best else 0.0
+    elif g[best] != g[worst]:
+        g[best] *= 2.0
+        g[worst] *= 0.5
+
+
+@njit(cache=True, inline="always")
+def _categorical(g, n, u):
+    return _pick(g, 0, n, u * running_sum(g, 0, n), _NO_SKIP, 0)[0]
+
+
+@njit(cache=True, inline="always")
+def _remove(memory, n):
+    """Drop belief n, closing the gap."""
+    count = memory.count[0]
     for q in range(n, count - 1):
-        keys[q] = keys[q + 1]
-        fs[q] = fs[q + 1]
-        ts[q] = ts[q + 1]
-    return count - 1
+        memory.keys[q] = memory.keys[q + 1]
+        memory.fs[q] = memory.fs[q + 1]
+        memory.ts[q] = memory.ts[q + 1]
+    memory.count[0] = count - 1
 
 
-@njit(cache=True)
-def _upsert(keys, fs, ts, count, key, f, t) -> int:
-    for n in range(count):
-        if keys[n] == key:
-            count = _remove(keys, fs, ts, count, n)
+@njit(cache=True, inline="always")
+def _upsert(memory, key, f, t):
+    """Drop a belief with the same key, append the new one [A14]."""
+    for n in range(memory.count[0]):
+        if memory.keys[n] == key:
+            _remove(memory, n)
             break
-    keys[count] = key
-    fs[count] = f
-    ts[count] = t
-    return count + 1
+    count = memory.count[0]
+    memory.keys[count] = key
+    memory.fs[count] = f
+    memory.ts[count] = t
+    memory.count[0] = count + 1
 
 
-@njit(cache=True)
-def _evict_least_relevant(keys, fs, ts, count) -> int:
-    worst = 0
-    for n in range(1, count):
-        a, b = abs(fs[n]), abs(fs[worst])
-        if a < b or (a == b and ts[n] < ts[worst]):
-            worst = n
-    return _remove(keys, fs, ts, count, worst)
+@njit(cache=True, inline="always")
+def _remember_short(stm, key, f, t, capacity):
+    """STM: upsert, then evict the oldest beyond capacity (FIFO)."""
+    _upsert(stm, key, f, t)
+    if stm.count[0] > capacity:
+        _remove(stm, 0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _remember_long(ltm, key, f, t, capacity):
+    """LTM: upsert, then evict the least relevant (smallest |f|, oldest first) — maybe the new one."""
+    _upsert(ltm, key, f, t)
+    if ltm.count[0] > capacity:
+        worst = 0
+        for n in range(1, ltm.count[0]):
+            a, b = abs(ltm.fs[n]), abs(ltm.fs[worst])
+            if a < b or (a == b and ltm.ts[n] < ltm.ts[worst]):
+                worst = n
+        _remove(ltm, worst)
+
+
+@njit(cache=True, inline="always")
+def _learn_attention(w, executed, delta):
+    """w_* += δ, every other −= δ/(K−1), clip to [1e−6, 1], renormalise [A10]."""
+    K = len(w)
+    share = delta / (K - 1)
+    for i in range(K):
+        w[i] = min(max(w[i] + (delta if i == executed else -share), ATTENTION_FLOOR), 1.0)
+    total = lane_sum(w, 0, K)
+    for i in range(K):
+        w[i] /= total
+
+
+@njit(cache=True, inline="always")
+def _module_credit(module, f, s_sel, l_sel) -> float:
+    """σ: att by sign(f); a memory by whether its recalled sign agreed with f (0 if none)."""
+    if module == ATT:
+        return sign(f)
+    recalled = s_sel if module == STM else l_sel
+    if recalled == 0:
+        return 0.0
+    return 1.0 if sign(recalled) == sign(f) else -1.0
+
+
+@njit(cache=True, inline="always")
 def _learn_module(W, module, step):
+    """W_mod += ησ, the other two −= ησ/2, clip to [1e−3, 1], renormalise."""
     for n in range(3):
-        v = W[n] + (step if n == module else -step / 2)
-        W[n] = min(max(v, MODULE_FLOOR), 1.0)
+        W[n] = min(max(W[n] + (step if n == module else -step / 2), MODULE_FLOOR), 1.0)
     total = (W[0] + W[1]) + W[2]
     for n in range(3):
         W[n] /= total
-
-
-@njit(cache=True)
-def run_kernel(sat, row, col, P, rng, iterations, out_h, out_wg, out_row, out_col, out_tuple,
-               out_regime) -> int:
-    """One agent for up to `iterations` steps; fills the out_* series and returns NI."""
-    side, m = sat.shape[0], sat.shape[2]
-    K = 4 * m
-    h0, fatigue, tau_d, tau_c, tau_r = P[0], P[1], P[2], P[3], P[4]
-    limit, stm_cap, beta_s, ltm_cap, beta_l = int(P[5]), int(P[6]), P[7], int(P[8]), P[9]
-    lambda_l, lambda_m, lambda_h, eta = P[10], P[11], P[12], P[13]
-
-    w = np.full(K, 1.0 / K)
-    W = np.full(3, 1.0 / 3)
-    h = h0
-    stm_k = np.zeros(stm_cap + 1, dtype=np.int64)
-    stm_f = np.zeros(stm_cap + 1)
-    stm_t = np.zeros(stm_cap + 1, dtype=np.int64)
-    ltm_k = np.zeros(ltm_cap + 1, dtype=np.int64)
-    ltm_f = np.zeros(ltm_cap + 1)
-    ltm_t = np.zeros(ltm_cap + 1, dtype=np.int64)
-    n_stm = n_ltm = 0
-    valid = np.zeros(4, dtype=np.bool_)
-    selected = np.zeros(max(limit, 1), dtype=np.int64)
-    a = np.zeros(limit)
-    s = np.zeros(limit)
-    l = np.zeros(limit)
-    g = np.zeros(limit)
-    omega = np.zeros(m)
-
-    for t in range(1, iterations + 1):
-        regime = GOOD if h >= tau_r else CRITICAL if h <= tau_c else RISK
-        h_pre = h
-        # 1. Perception.
-        for d in range(4):
-            r2, c2 = row + _DR[d], col + _DC[d]
-            valid[d] = 0 <= r2 < side and 0 <= c2 < side
-        # 2. Attention selection.
-        if regime == CRITICAL:
-            n = _top_attention(w, valid, m, limit, rng, selected)
-        else:
-            n = _sample_attention(w, valid, m, limit, rng, selected)
-        # 3. Attention importance.
-        for j in range(n):
-            a[j] = w[selected[j]]
-        total = _lane_sum(a, 0, n)
-        for j in range(n):
-            a[j] = w[selected[j]] / total
-        # 4.-5. Memory lookup and raw scores.
-        any_positive = False
-        for j in range(n):
-            s[j] = _recall(stm_k, stm_f, n_stm, selected[j])
-            l[j] = 2.0 * _recall(ltm_k, ltm_f, n_ltm, selected[j])
-            g[j] = W[0] * a[j] + W[1] * s[j] + W[2] * l[j]
-            any_positive = any_positive or g[j] > 0
-        # 6. Rectify.
-        low = g[0]
-        for j in range(1, n):
-            low = min(low, g[j])
-        for j in range(n):
-            g[j] = max(g[j], 0.0) if any_positive else g[j] - low + 1e-9
-        # 7. f_h by regime (first index wins ties).
-        if regime != GOOD:
-            best = worst = 0
-            for j in range(1, n):
-                if g[j] > g[best]:
-                    best = j
-                if g[j] < g[worst]:
-                    worst = j
-            if regime == CRITICAL:
-                for j in range(n):
-                    g[j] = 1.0 if j == best else 0.0
-            elif g[best] != g[worst]:
-                g[best] *= 2.0
-                g[worst] *= 0.5
-        # 8. Conscious decision.
-        gsum = 0.0
-        for j in range(n):
-            gsum += g[j]
-        j_star, _ = _pick(g, 0, n, rng.random() * gsum, selected, 0)
-        i_star = selected[j_star]
-        d_star, k_star = i_star // m, i_star % m
-        # 9. Move and evaluate.
-        row += _DR[d_star]
-        col += _DC[d_star]
-        f = sat[row, col, k_star] - REWARD_CENTRE
-        # 10. Happiness.
-        h = min(max(h + f / KAPPA - fatigue, 0.0), H_MAX)
-        # 11. Death.
-        dead = h < tau_d
-        # 12. Memories.
-        if abs(f) > beta_s:
-            n_stm = _upsert(stm_k, stm_f, stm_t, n_stm, i_star, f, t)
-            if n_stm > stm_cap:
-                n_stm = _remove(stm_k, stm_f, stm_t, n_stm, 0)
-        if abs(f) > beta_l:
-            n_ltm = _upsert(ltm_k, ltm_f, ltm_t, n_ltm, i_star, f, t)
-            if n_ltm > ltm_cap:
-                n_ltm = _evict_least_relevant(ltm_k, ltm_f, ltm_t, n_ltm)
-        # 13. Attention learning.
-        if regime == CRITICAL:
-            r = min(max(1.0 - (h_pre - tau_d) / (tau_c - tau_d), 0.0), 1.0)
-        else:
-            rate = lambda_l if abs(f) <= beta_s else lambda_m if abs(f) <= beta_l else lambda_h
-            r = max(rate + RATE_SD * rng.standard_normal(), 0.0)
-        if f != 0:
-            delta = _sign(f) * r
-            share = delta / (K - 1)
-            for i in range(K):
-                v = w[i] + (delta if i == i_star else -share)
-                w[i] = min(max(v, ATTENTION_FLOOR), 1.0)
-            total = _lane_sum(w, 0, K)
-            for i in range(K):
-                w[i] /= total
-        # 14. Module learning.
-        order = int(rng.random() * 6)
-        for q in range(3):
-            module = _ORDERS[order, q]
-            if module == 0:
-                credit = _sign(f)
-            else:
-                recalled = s[j_star] if module == 1 else l[j_star]
-                credit = 0.0 if recalled == 0 else (1.0 if _sign(recalled) == _sign(f) else -1.0)
-            if credit != 0:
-                _learn_module(W, module, eta * credit)
-        # 15. Log.
-        for k in range(m):
-            omega[k] = w[k] + w[m + k] + w[2 * m + k] + w[3 * m + k]
-        s0 = s1 = s2 = s3 = 0.0
-        k = 0
-        while k + LANES <= m:
-            s0 += omega[k] * (H_MAX - sat[row, col, k])
-            s1 += omega[k + 1] * (H_MAX - sat[row, col, k + 1])
-            s2 += omega[k + 2] * (H_MAX - sat[row, col, k + 2])
-            s3 += omega[k + 3] * (H_MAX - sat[row, col, k + 3])
-            k += LANES
-        if k < m:
-            s0 += omega[k] * (H_MAX - sat[row, col, k])
-        if k + 1 < m:
-            s1 += omega[k + 1] * (H_MAX - sat[row, col, k + 1])
-        if k + 2 < m:
-            s2 += omega[k + 2] * (H_MAX - sat[row, col, k + 2])
-        out_h[t - 1] = h
-        out_wg[t - 1] = (s0 + s1) + (s2 + s3)
-        out_row[t - 1] = row
-        out_col[t - 1] = col
-        out_tuple[t - 1] = i_star
-        out_regime[t - 1] = regime
-        if dead:
-            return t
-    return iterations

@@ -11,6 +11,8 @@ outside the critical regime, one `random()` for the order of the module updates.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from agent._params import (ATTENTION_FLOOR, H_MAX, KAPPA, MODULE_FLOOR, RATE_SD, REWARD_CENTRE,
@@ -22,6 +24,22 @@ GOOD, RISK, CRITICAL = 0, 1, 2
 ATT, STM, LTM = 0, 1, 2
 MODULE_ORDERS = ((0, 1, 2), (0, 2, 1), (1, 0, 2), (1, 2, 0), (2, 0, 1), (2, 1, 0))
 LANES = 4
+
+
+class Trace(NamedTuple):
+    """What either loop returns: per-iteration series of one run, length NI (index t−1 = step t)."""
+
+    happiness: np.ndarray
+    """h after the step (float)."""
+    wg: np.ndarray
+    """WG_t (float)."""
+    row: np.ndarray
+    """The cell after the move (int)."""
+    col: np.ndarray
+    executed: np.ndarray
+    """Index i* = d·m + k of the executed tuple (int)."""
+    regime: np.ndarray
+    """Start-of-step regime: GOOD, RISK or CRITICAL (int)."""
 
 
 def lane_sum(values: list[float]) -> float:
@@ -53,8 +71,8 @@ def regime_of(h: float, p: Params) -> int:
 
 
 def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
-                  rng: np.random.Generator, iterations: int) -> dict[str, np.ndarray]:
-    """Run one agent; return the per-iteration series (length NI) as numpy arrays."""
+                  rng: np.random.Generator, iterations: int) -> Trace:
+    """Run one agent from `start` for up to `iterations` steps; its series, cut to NI."""
     side, _, m = satisfaction.shape
     K = 4 * m
     w = [1.0 / K] * K  # attention weights over tuples i = d·m + k
@@ -63,7 +81,7 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
     stm: list[tuple[int, float, int]] = []  # beliefs (key, f, t), oldest first
     ltm: list[tuple[int, float, int]] = []
     row, col = start
-    log: dict[str, list] = {k: [] for k in ("happiness", "wg", "row", "col", "tuple", "regime")}
+    log: list[list[float]] = [[] for _ in Trace._fields]
 
     for t in range(1, iterations + 1):
         regime = regime_of(h, p)
@@ -119,12 +137,11 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
         # 15. Log happiness and weighted goodness (updated w, new position).
         omega = [w[k] + w[m + k] + w[2 * m + k] + w[3 * m + k] for k in range(m)]
         wg = lane_sum([omega[k] * (H_MAX - float(satisfaction[row, col, k])) for k in range(m)])
-        for key, value in (("happiness", h), ("wg", wg), ("row", row), ("col", col),
-                           ("tuple", i_star), ("regime", regime)):
-            log[key].append(value)
+        for series, value in zip(log, (h, wg, row, col, i_star, regime), strict=True):
+            series.append(value)
         if dead:
             break
-    return {key: np.asarray(values) for key, values in log.items()}
+    return Trace(*(np.asarray(series) for series in log))
 
 
 def _sample_attention(w: list[float], valid: list[bool], m: int, limit: int,

@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from agent._environment import Environment
-from agent._kernel import pack, run_kernel, warm_up
+from agent._kernel import run_kernel, warm_up
 from agent._params import Params
 from agent._reference import run_reference
 
@@ -62,28 +62,17 @@ def simulate(env: Environment, params: Params, *, seed: int, iterations: int | N
     rng = np.random.default_rng(seed)
     if not reference:
         warm_up()
+    loop = run_reference if reference else run_kernel
     start = time.perf_counter()
-    if reference:
-        log = run_reference(env.satisfaction, env.start, params, rng, int(T))
-        h, wg, row, col, chosen, regime = (log[k] for k in ("happiness", "wg", "row", "col",
-                                                           "tuple", "regime"))
-    else:
-        h, wg, row, col, chosen, regime = _run_compiled(env, params, rng, int(T))
+    trace = loop(env.satisfaction, env.start, params, rng, int(T))
     elapsed = time.perf_counter() - start
+    h, wg = trace.happiness, trace.wg
     ni = len(h)
     series = None
     if record:  # assembled only when asked for: the tuner never needs it
-        series = Series(h, wg, np.stack([row, col], 1),
-                        np.stack(np.divmod(chosen, env.magnitudes), 1), regime)
+        series = Series(h, wg, np.stack([trace.row, trace.col], 1),
+                        np.stack(np.divmod(trace.executed, env.magnitudes), 1), trace.regime)
     return Result(FH=float(h[-1]), MH=float(h.mean()), HSD=float(h.std()), NI=ni,
                   WGFP=float(wg[-1]), MWG=float(wg.mean()), MTI=1000.0 * elapsed / ni,
                   died=bool(ni < T or h[-1] < params.tau_d), series=series)
 
-
-def _run_compiled(env: Environment, params: Params, rng: np.random.Generator,
-                  T: int) -> tuple[np.ndarray, ...]:
-    """The kernel's series, cut to NI: happiness, WG, row, column, tuple index, regime."""
-    out = [np.empty(T), np.empty(T)] + [np.empty(T, dtype=np.int64) for _ in range(4)]
-    r0, c0 = env.start
-    ni = run_kernel(env.satisfaction, r0, c0, pack(params), rng, T, *out)
-    return tuple(a[:ni] for a in out)

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import inspect
+import re
+
 import numpy as np
 import pytest
 
 from agent import Params, make_environment, simulate
-from agent._reference import CRITICAL
+from agent import _kernel as kernel
+from agent import _reference as reference
+from agent._reference import CRITICAL, Trace
 
 SERIES = ("happiness", "wg", "position", "chosen", "regime")
 METRICS = ("FH", "MH", "HSD", "NI", "WGFP", "MWG", "died")
@@ -92,3 +97,29 @@ def test_kernel_runs_are_reproducible_and_depend_on_the_seed():
     a, b, c = (simulate(env, params, seed=s, record=True).series.happiness for s in (7, 7, 8))
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_both_loops_return_one_record():
+    env = make_environment("ES20M20", seed=0)
+    params = Params.preset("paper-final")
+    runs = [loop(env.satisfaction, env.start, params, np.random.default_rng(4), 200)
+            for loop in (reference.run_reference, kernel.run_kernel)]
+    assert all(type(run) is Trace for run in runs)
+    for field, a, b in zip(Trace._fields, *runs, strict=True):
+        assert a.dtype == b.dtype and np.array_equal(a, b), field
+
+
+def numbered_steps(function) -> list[int]:
+    return [int(n) for n in re.findall(r"^\s*# (\d+)\.", inspect.getsource(function), re.M)]
+
+
+def test_the_kernel_keeps_the_reference_shape():
+    """The fifteen numbered steps in both loops; each reference helper has an inlined numba twin."""
+    assert numbered_steps(reference.run_reference) == list(range(1, 16))
+    assert numbered_steps(kernel._run.py_func) == list(range(1, 16))
+    helpers = [name for name, f in vars(reference).items()
+               if inspect.isfunction(f) and f.__module__ == reference.__name__
+               and name != "run_reference"]
+    assert "_remember_long" in helpers and "_learn_attention" in helpers
+    for name in helpers:
+        assert getattr(kernel, name).targetoptions.get("inline") == "always", name

@@ -29,7 +29,7 @@ def test_lane_sum_adds_in_four_interleaved_lanes():
     assert ref.lane_sum(values) == 3.0
     # left to right, each 1 is lost against 1e16 (its ulp is 2), then 1e16 - 1e16
     assert ref.running_sum(values) == 0.0
-    assert kernel._lane_sum(np.array(values), 0, 5) == 3.0
+    assert kernel.lane_sum(np.array(values), 0, 5) == 3.0
 
 
 @pytest.mark.parametrize("n", range(10), ids=lambda n: f"len{n}")
@@ -38,7 +38,7 @@ def test_lane_sum_order_is_fixed(n):
     lanes = [running_sum_of(x[q::4]) for q in range(4)]
     assert ref.lane_sum(x) == (lanes[0] + lanes[1]) + (lanes[2] + lanes[3])
     padded = np.array([7.0] + x + [7.0])  # the kernel sums a slice [lo, hi) of a larger array
-    assert kernel._lane_sum(padded, 1, n + 1) == ref.lane_sum(x)
+    assert kernel.lane_sum(padded, 1, n + 1) == ref.lane_sum(x)
 
 
 def running_sum_of(values):
@@ -62,7 +62,9 @@ def test_running_sum_is_left_to_right():
     (0.0, ref.CRITICAL),
 ], ids=["10", "tau_r", "below-tau_r", "between", "above-tau_c", "tau_c", "below-tau_c", "0"])
 def test_regime_boundaries(h, regime):
-    assert ref.regime_of(h, Params.preset("initial")) == regime  # τc = 3, τr = 4
+    initial = Params.preset("initial")  # τc = 3, τr = 4
+    assert ref.regime_of(h, initial) == regime
+    assert kernel.regime_of(h, kernel.KernelParams.of(initial)) == regime
 
 
 # ---------------------------------------------------------------- f_h ----------------------------
@@ -86,6 +88,9 @@ def test_feeling(g, regime, expected):
     original = list(g)
     assert ref._feeling(g, regime) == expected
     assert g == original  # the input list is not modified
+    scores = np.array(g + [7.0])  # the kernel reshapes the first n scores in place
+    kernel._feeling(scores, len(g), regime)
+    assert list(scores) == expected + [7.0]
 
 
 # ---------------------------------------------------------------- categorical draws --------------
@@ -120,6 +125,7 @@ def test_kernel_pick_skips_the_taken_entries():
                          ids=lambda v: str(v))
 def test_categorical(u, expected):
     assert ref._categorical([1.0, 0.0, 3.0], u) == expected  # target u·4
+    assert kernel._categorical(np.array([1.0, 0.0, 3.0, 9.0]), 3, u) == expected
 
 
 def test_categorical_frequencies_follow_the_weights():
@@ -138,83 +144,92 @@ def test_recall_gives_the_sign_of_the_belief_with_the_key():
     assert ref._recall(memory, 7) == -1.0
     assert ref._recall(memory, 5) == 0.0
     assert ref._recall([], 4) == 0.0
-    keys, fs = np.array([4, 7, 0]), np.array([2.5, -3.0, 0.0])
-    assert [kernel._recall(keys, fs, 2, key) for key in (4, 7, 5, 0)] == [1.0, -1.0, 0.0, 0.0]
+    memory = kernel_memory(2, [(4, 2.5, 1), (7, -3.0, 2)])
+    assert [kernel._recall(memory, key) for key in (4, 7, 5, 0)] == [1.0, -1.0, 0.0, 0.0]
 
 
-def test_reference_upsert_replaces_the_same_key_and_moves_it_to_the_end():
-    memory = [(1, 2.5, 1), (2, -3.0, 2), (3, 4.0, 3)]
-    ref._upsert(memory, (1, -4.5, 4))
-    assert memory == [(2, -3.0, 2), (3, 4.0, 3), (1, -4.5, 4)]
-    ref._upsert(memory, (5, 2.2, 5))
-    assert memory == [(2, -3.0, 2), (3, 4.0, 3), (1, -4.5, 4), (5, 2.2, 5)]
+def kernel_memory(capacity, beliefs=()):
+    """A kernel memory holding `beliefs` (oldest first), filled through `kernel._upsert`."""
+    memory = kernel.new_memory(capacity)
+    for belief in beliefs:
+        kernel._upsert(memory, *belief)
+    return memory
 
 
-class KernelMemory:
-    """The kernel's fixed arrays for one memory, driven as run_kernel drives them (§4.12)."""
-
-    def __init__(self, capacity: int) -> None:
-        self.capacity = capacity
-        self.keys = np.zeros(capacity + 1, dtype=np.int64)
-        self.fs = np.zeros(capacity + 1)
-        self.ts = np.zeros(capacity + 1, dtype=np.int64)
-        self.count = 0
-
-    def upsert(self, key: int, f: float, t: int) -> None:
-        self.count = kernel._upsert(self.keys, self.fs, self.ts, self.count, key, f, t)
-
-    def stm_insert(self, key: int, f: float, t: int) -> None:
-        self.upsert(key, f, t)
-        if self.count > self.capacity:
-            self.count = kernel._remove(self.keys, self.fs, self.ts, self.count, 0)
-
-    def ltm_insert(self, key: int, f: float, t: int) -> None:
-        self.upsert(key, f, t)
-        if self.count > self.capacity:
-            self.count = kernel._evict_least_relevant(self.keys, self.fs, self.ts, self.count)
-
-    def beliefs(self) -> list[tuple[int, float, int]]:
-        return [(int(self.keys[n]), float(self.fs[n]), int(self.ts[n])) for n in range(self.count)]
+def kernel_beliefs(memory) -> list[tuple[int, float, int]]:
+    return [(int(memory.keys[n]), float(memory.fs[n]), int(memory.ts[n]))
+            for n in range(memory.count[0])]
 
 
-def test_kernel_upsert_replaces_the_same_key_and_moves_it_to_the_end():
-    memory = KernelMemory(capacity=3)
+class EngineMemory:
+    """One engine's memory helpers behind the reference's calls: remember(kind, belief)."""
+
+    def __init__(self, reference: bool, capacity: int) -> None:
+        self.reference, self.capacity = reference, capacity
+        self.memory = [] if reference else kernel.new_memory(capacity)
+
+    def upsert(self, belief):
+        if self.reference:
+            ref._upsert(self.memory, belief)
+        else:
+            kernel._upsert(self.memory, *belief)
+
+    def remember(self, kind, belief):
+        if self.reference:
+            {"stm": ref._remember_short, "ltm": ref._remember_long}[kind](self.memory, belief,
+                                                                            self.capacity)
+        else:
+            {"stm": kernel._remember_short, "ltm": kernel._remember_long}[kind](
+                self.memory, *belief, self.capacity)
+
+    def beliefs(self):
+        return list(self.memory) if self.reference else kernel_beliefs(self.memory)
+
+
+MEMORY_ENGINES = pytest.mark.parametrize("reference", [True, False], ids=["reference", "kernel"])
+
+
+@MEMORY_ENGINES
+def test_upsert_replaces_the_same_key_and_moves_it_to_the_end(reference):
+    memory = EngineMemory(reference, capacity=4)
     for belief in [(1, 2.5, 1), (2, -3.0, 2), (3, 4.0, 3), (1, -4.5, 4)]:
-        memory.upsert(*belief)
+        memory.upsert(belief)
     assert memory.beliefs() == [(2, -3.0, 2), (3, 4.0, 3), (1, -4.5, 4)]
+    memory.upsert((5, 2.2, 5))
+    assert memory.beliefs() == [(2, -3.0, 2), (3, 4.0, 3), (1, -4.5, 4), (5, 2.2, 5)]
 
 
 def test_kernel_remove_closes_the_gap():
-    memory = KernelMemory(capacity=3)
-    for belief in [(1, 2.5, 1), (2, -3.0, 2), (3, 4.0, 3)]:
-        memory.upsert(*belief)
-    memory.count = kernel._remove(memory.keys, memory.fs, memory.ts, memory.count, 1)
-    assert memory.beliefs() == [(1, 2.5, 1), (3, 4.0, 3)]
+    memory = kernel_memory(3, [(1, 2.5, 1), (2, -3.0, 2), (3, 4.0, 3)])
+    kernel._remove(memory, 1)
+    assert kernel_beliefs(memory) == [(1, 2.5, 1), (3, 4.0, 3)]
 
 
-def test_stm_evicts_the_oldest():
-    memory = KernelMemory(capacity=2)
-    memory.stm_insert(1, 2.5, 1)
-    memory.stm_insert(2, -3.0, 2)
-    memory.stm_insert(3, 4.5, 3)  # over capacity: the oldest (key 1) goes, whatever its |f|
+@MEMORY_ENGINES
+def test_stm_evicts_the_oldest(reference):
+    memory = EngineMemory(reference, capacity=2)
+    memory.remember("stm", (1, 2.5, 1))
+    memory.remember("stm", (2, -3.0, 2))
+    memory.remember("stm", (3, 4.5, 3))  # over capacity: the oldest (key 1) goes, whatever its |f|
     assert memory.beliefs() == [(2, -3.0, 2), (3, 4.5, 3)]
-    memory.stm_insert(2, 2.1, 4)  # same key: replaced and renewed, nothing evicted
+    memory.remember("stm", (2, 2.1, 4))  # same key: replaced and renewed, nothing evicted
     assert memory.beliefs() == [(3, 4.5, 3), (2, 2.1, 4)]
-    memory.stm_insert(4, -2.2, 5)  # key 3 is now the oldest
+    memory.remember("stm", (4, -2.2, 5))  # key 3 is now the oldest
     assert memory.beliefs() == [(2, 2.1, 4), (4, -2.2, 5)]
 
 
-def test_ltm_evicts_the_smallest_magnitude_oldest_first_on_ties():
-    memory = KernelMemory(capacity=2)
-    memory.ltm_insert(0, 4.5, 1)
-    memory.ltm_insert(1, -4.2, 2)
-    memory.ltm_insert(2, 4.2, 3)  # |f| 4.2 twice: the older (key 1, t = 2) goes
+@MEMORY_ENGINES
+def test_ltm_evicts_the_smallest_magnitude_oldest_first_on_ties(reference):
+    memory = EngineMemory(reference, capacity=2)
+    memory.remember("ltm", (0, 4.5, 1))
+    memory.remember("ltm", (1, -4.2, 2))
+    memory.remember("ltm", (2, 4.2, 3))  # |f| 4.2 twice: the older (key 1, t = 2) goes
     assert memory.beliefs() == [(0, 4.5, 1), (2, 4.2, 3)]
-    memory.ltm_insert(3, -4.1, 4)  # the new belief is the least relevant: it evicts itself
+    memory.remember("ltm", (3, -4.1, 4))  # the new belief is the least relevant: it evicts itself
     assert memory.beliefs() == [(0, 4.5, 1), (2, 4.2, 3)]
-    memory.ltm_insert(0, -4.05, 5)  # same key: replaced in place of the old one, nothing evicted
+    memory.remember("ltm", (0, -4.05, 5))  # same key: replaced in place of the old one, no eviction
     assert memory.beliefs() == [(2, 4.2, 3), (0, -4.05, 5)]
-    memory.ltm_insert(4, 4.9, 6)  # smallest |f| is now the renewed key 0
+    memory.remember("ltm", (4, 4.9, 6))  # smallest |f| is now the renewed key 0
     assert memory.beliefs() == [(2, 4.2, 3), (4, 4.9, 6)]
 
 
@@ -247,15 +262,18 @@ def test_learn_attention_caps_at_one():
 
 
 @pytest.mark.parametrize("m", [1, 5, 100], ids=lambda m: f"K{4 * m}")
-def test_attention_weights_stay_normalised_and_positive_over_many_updates(m):
+def test_attention_weights_stay_normalised_and_positive_over_many_updates_and_match_the_kernel(m):
     K = 4 * m
     rng = np.random.default_rng(m)
     w = [1 / K] * K
+    w_kernel = np.full(K, 1 / K)
     for _ in range(400):
         executed = int(rng.integers(K))
         delta = float(rng.choice([-1, 1]) * rng.choice([0.05, 0.2, 1.0, 2.0]) * rng.random())
         before = w[executed]
         w = ref._learn_attention(w, executed, delta)
+        kernel._learn_attention(w_kernel, executed, delta)
+        assert list(w_kernel) == w
         assert abs(math.fsum(w) - 1.0) < 1e-12
         # clipped at ATTENTION_FLOOR, then divided by a total of at most 1 + |δ| + K·floor
         assert min(w) >= ATTENTION_FLOOR / (1 + abs(delta) + K * ATTENTION_FLOOR)
@@ -322,6 +340,7 @@ def test_module_weights_stay_normalised_over_many_updates_and_match_the_kernel()
         "ltm-agree", "ltm-disagree", "ltm-agree-negative"])
 def test_module_credit(module, f, s_sel, l_sel, credit):
     assert ref._module_credit(module, f, s_sel, l_sel) == credit
+    assert kernel._module_credit(module, f, s_sel, l_sel) == credit
 
 
 # ---------------------------------------------------------------- attention selection ------------
@@ -432,35 +451,23 @@ def test_kernel_top_attention_draws_like_the_reference(valid, limit):
     assert compiled == draws(ref._top_attention, w, valid, m, limit, 13, 200)
 
 
-# ------------------------------------------------ reference helpers: rectify and the two memories
+# ---------------------------------------------------------------- rectify ----------------------
 
-from agent._reference import _rectify, _remember_long, _remember_short  # noqa: E402
+from agent._reference import _rectify  # noqa: E402
+
+
+def kernel_rectify(g):
+    scores = np.array(g + [-7.0])  # the kernel rectifies the first n scores in place
+    kernel._rectify(scores, len(g))
+    assert scores[-1] == -7.0
+    return list(scores[:-1])
 
 
 def test_rectify_keeps_positives_and_zeroes_negatives():
-    assert _rectify([0.5, -0.2, 0.0]) == [0.5, 0.0, 0.0]
+    assert _rectify([0.5, -0.2, 0.0]) == kernel_rectify([0.5, -0.2, 0.0]) == [0.5, 0.0, 0.0]
 
 
 def test_rectify_shifts_when_nothing_is_positive():
     assert _rectify([-0.5, -0.2]) == pytest.approx([1e-9, 0.3 + 1e-9])
-    assert _rectify([0.0, 0.0]) == [1e-9, 1e-9]
-
-
-def test_short_term_memory_is_fifo_with_upsert():
-    stm = []
-    for key, f, t in [(1, 3.0, 1), (2, -3.0, 2), (3, 2.5, 3)]:
-        _remember_short(stm, (key, f, t), capacity=3)
-    _remember_short(stm, (1, -4.0, 4), capacity=3)  # same key: replaced and moved to the end
-    assert [b[0] for b in stm] == [2, 3, 1] and stm[-1] == (1, -4.0, 4)
-    _remember_short(stm, (4, 3.0, 5), capacity=3)  # over capacity: the oldest (key 2) goes
-    assert [b[0] for b in stm] == [3, 1, 4]
-
-
-def test_long_term_memory_evicts_least_relevant_oldest_first():
-    ltm = []
-    _remember_long(ltm, (1, 4.5, 1), capacity=2)
-    _remember_long(ltm, (2, -4.2, 2), capacity=2)
-    _remember_long(ltm, (3, 4.2, 3), capacity=2)  # |f| ties 4.2: the older (key 2) goes
-    assert [b[0] for b in ltm] == [1, 3]
-    _remember_long(ltm, (4, 4.1, 4), capacity=2)  # the new belief is the least relevant: it goes
-    assert [b[0] for b in ltm] == [1, 3]
+    assert kernel_rectify([-0.5, -0.2]) == _rectify([-0.5, -0.2])
+    assert _rectify([0.0, 0.0]) == kernel_rectify([0.0, 0.0]) == [1e-9, 1e-9]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from agent import SUITE, Params, make_environment, simulate
-from agent._reference import CRITICAL, DIRECTIONS, GOOD, RISK, run_reference
+from agent._reference import CRITICAL, DIRECTIONS, GOOD, RISK, Trace, run_reference
 
 ENGINES = pytest.mark.parametrize("reference", [True, False], ids=["reference", "kernel"])
 
@@ -82,9 +82,9 @@ def test_death_on_the_last_iteration_is_still_a_death(hand_env, layers, initial)
 
 def test_the_reference_loop_returns_its_series_directly(layers, initial):
     log = run_reference(layers(5, 0.5), (2, 2), initial, np.random.default_rng(0), 100)
-    assert set(log) == {"happiness", "wg", "row", "col", "tuple", "regime"}
-    assert all(len(series) == 6 for series in log.values())
-    np.testing.assert_allclose(log["happiness"], DYING_H, rtol=0, atol=1e-9)
+    assert isinstance(log, Trace)
+    assert all(len(series) == 6 for series in log)
+    np.testing.assert_allclose(log.happiness, DYING_H, rtol=0, atol=1e-9)
 
 
 @ENGINES
@@ -112,8 +112,8 @@ def executed_rate(log, x0: float, x1: float) -> float:
     K = 8 and w starts at 1/8: after δ on the executed tuple (d*, k*) and −δ/7 on the others,
     ω_k* = (1/8 + δ) + 3·(1/8 − δ/7) = 1/2 + 4δ/7, and WG_1 = ω_0(5 − x0) + ω_1(5 − x1).
     """
-    omega0 = (log["wg"][0] - 5 + x1) / (x1 - x0)
-    omega_star = omega0 if log["tuple"][0] % 2 == 0 else 1 - omega0
+    omega0 = (log.wg[0] - 5 + x1) / (x1 - x0)
+    omega_star = omega0 if log.executed[0] % 2 == 0 else 1 - omega0
     return abs(omega_star - 0.5) * 7 / 4
 
 
@@ -144,7 +144,7 @@ def test_learning_rate_tier(layers, preset, changes, xs, rate):
     params = Params.preset(preset).replace(**changes)
     for seed in range(8):
         log = first_step(layers, params, *xs, seed)
-        assert log["regime"][0] == (GOOD if params.h0 >= params.tau_r else RISK)
+        assert log.regime[0] == (GOOD if params.h0 >= params.tau_r else RISK)
         assert executed_rate(log, *xs) == pytest.approx(rate, abs=0.005)
 
 
@@ -160,11 +160,11 @@ def test_no_attention_update_when_f_is_zero(layers, initial):
     zero_steps = 0
     for seed in range(12):
         log = first_step(layers, initial, 0.0, 3.0, seed)
-        if log["tuple"][0] % 2 == 0:
+        if log.executed[0] % 2 == 0:
             zero_steps += 1
-            assert log["wg"][0] == pytest.approx(0.5 * 5 + 0.5 * 2, abs=1e-12)
+            assert log.wg[0] == pytest.approx(0.5 * 5 + 0.5 * 2, abs=1e-12)
         else:
-            assert log["wg"][0] < 3.5  # the f = +3 magnitude gained weight
+            assert log.wg[0] < 3.5  # the f = +3 magnitude gained weight
     assert 0 < zero_steps < 12
 
 
@@ -185,7 +185,7 @@ def test_near_death_rate(layers, preset, h0, rate):
     params = Params.preset(preset).replace(h0=h0)
     for seed in range(4):
         log = first_step(layers, params, 1.0, 3.0, seed)  # both magnitudes rewarding
-        assert log["regime"][0] == CRITICAL
+        assert log.regime[0] == CRITICAL
         assert executed_rate(log, 1.0, 3.0) == pytest.approx(rate, abs=1e-9)
 
 
