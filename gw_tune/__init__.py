@@ -1,3 +1,5 @@
 """gw-tune: tune and track the global-workspace agent."""
 
-__version__ = "0.1.0"
+from importlib import metadata
+
+__version__ = metadata.version("gw-tune")

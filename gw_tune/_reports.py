@@ -93,7 +93,11 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     """Serve optuna-dashboard on the study's storage at 127.0.0.1 (Ctrl-C stops it)."""
     from wsgiref.simple_server import WSGIRequestHandler, make_server
 
-    import optuna_dashboard
+    try:
+        import optuna_dashboard
+    except ImportError:
+        raise UsageError("`gw-tune dashboard` needs the `dashboard` extra (optuna-dashboard): "
+                         "pip install -e '.[dashboard]'") from None
 
     from tuning import load
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime, timezone
+from importlib import metadata
 
 import optuna
 import yaml
@@ -13,8 +14,6 @@ from tuning import metric_names, trial_params
 
 def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
     """Every agent parameter of the trial, then a `provenance` mapping (ignored when read back)."""
-    from gw_tune import __version__
-
     params = trial_params(trial)
     names = metric_names(study)
     provenance = {
@@ -24,7 +23,7 @@ def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
         "constraints": {k: float(v) for k, v in trial.constraints.items()},
         "fingerprint": study.user_attrs.get("fingerprint"),
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "gw_tune": __version__,
+        "gw_tune": metadata.version("gw-tune"),
     }
     header = (f"# gw-tune parameter set: study {study.study_name}, trial {trial.number}.\n"
               f"# Use with `gw-tune simulate --params FILE` or under a study's `fixed:`.\n")

@@ -27,8 +27,6 @@ def git_commit() -> str | None:
 
 
 def provenance(command: list[str] | None = None, **extra: object) -> dict[str, object]:
-    from gw_tune import __version__
-
     versions = {}
     for name in PACKAGES:
         try:
@@ -36,7 +34,7 @@ def provenance(command: list[str] | None = None, **extra: object) -> dict[str, o
         except metadata.PackageNotFoundError:
             versions[name] = None
     return {
-        "gw_tune": __version__,
+        "gw_tune": metadata.version("gw-tune"),
         "git_commit": git_commit(),
         "python": platform.python_version(),
         "packages": versions,

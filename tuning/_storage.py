@@ -86,6 +86,8 @@ def _rdb(url: str) -> RDBStorage:
                               grace_period=GRACE_PERIOD,
                               heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
                                   max_retry=MAX_RETRIES))
+        except ImportError as exc:  # the URL's database driver (Optuna wraps its ImportError)
+            raise ConfigError(f"--storage {url!r}: {_missing_driver(url, exc)}") from None
         except sqlalchemy.exc.OperationalError as exc:  # no server, wrong database or password
             raise ConfigError(f"--storage {url!r}: cannot connect "
                               f"({' '.join(str(exc.orig).split())[:200]})") from None
@@ -94,6 +96,14 @@ def _rdb(url: str) -> RDBStorage:
                 raise
             time.sleep(0.5 * (attempt + 1))
     raise AssertionError("unreachable")
+
+
+def _missing_driver(url: str, exc: ImportError) -> str:
+    """What to install for an RDB URL whose database driver failed to import."""
+    if url.startswith(("postgresql://", "postgresql+psycopg2://")):
+        return "needs the `postgres` extra (psycopg2): pip install -e '.[postgres]'"
+    cause = exc.__cause__ if isinstance(exc.__cause__, ImportError) else exc
+    return f"its database driver is not installed ({cause})"
 
 
 def _checked(url: str | None) -> str:

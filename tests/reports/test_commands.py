@@ -142,3 +142,10 @@ def test_dashboard_serves_the_study(made):
 def test_dashboard_port_is_checked(made, cli, port):
     code, out, err = cli("dashboard", "--study", made.name, "--storage", made.url, "--port", port)
     assert code == 2 and "--port must be between 1 and 65535" in one_line_error(err) and out == ""
+
+
+def test_dashboard_without_its_extra_says_which_to_install(made, cli, monkeypatch):
+    monkeypatch.setitem(sys.modules, "optuna_dashboard", None)  # `import optuna_dashboard` fails
+    code, out, err = cli("dashboard", "--study", made.name, "--storage", made.url)
+    assert code == 2 and out == ""
+    assert "needs the `dashboard` extra" in one_line_error(err) and "'.[dashboard]'" in err

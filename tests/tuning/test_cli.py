@@ -169,3 +169,20 @@ def test_bad_storage_url_is_the_only_line(cli, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     rc, out, err = cli("--study", "smoke", "--storage", "redis://localhost")
     assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("url", ["postgresql+psycopg2://nobody@127.0.0.1:5432/test",
+                                 "postgresql://nobody@127.0.0.1:5432/test"])
+def test_postgresql_without_its_extra_says_which_to_install(write_study, cli, monkeypatch, url):
+    monkeypatch.setitem(sys.modules, "psycopg2", None)  # `import psycopg2` fails
+    path = write_study()
+    for args in (["--study", path, "--storage", url], ["studies", "--storage", url]):
+        code, out, err = cli(*args)
+        assert code == 2 and out == ""
+        assert "needs the `postgres` extra" in one_line_error(err) and "'.[postgres]'" in err
+
+
+def test_another_missing_database_driver_is_named(cli, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pymysql", None)
+    code, _, err = cli("studies", "--storage", "mysql+pymysql://nobody@127.0.0.1/test")
+    assert code == 2 and "driver is not installed" in one_line_error(err) and "pymysql" in err
