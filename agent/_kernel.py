@@ -376,7 +376,7 @@ def _remember_short(stm, key, f, t, capacity):
 
 @njit(cache=True, inline="always")
 def _remember_long(ltm, key, f, t, capacity):
-    """LTM: upsert, then evict the least relevant (smallest |f|, oldest first) — maybe the new one."""
+    """LTM: upsert, then evict the least relevant (smallest |f|, oldest first): maybe the new."""
     _upsert(ltm, key, f, t)
     if ltm.count[0] > capacity:
         worst = 0

@@ -1,4 +1,4 @@
-"""docs/model.md defines every id the code cites: sections `§4.12`, readings `[A13]`, departures `[D1]`.
+"""docs/model.md defines every id the code cites: `§4.12`, readings `[A13]`, and departures `[D1]`.
 
 In this repository `§` and `[A..]`/`[D..]` always refer to docs/model.md.
 """
@@ -66,7 +66,8 @@ def test_cited_ids_are_parsed():
 def test_every_cited_id_is_in_the_model_doc(path):
     text = path.read_text(errors="replace")
     undefined = cited_ids(text) - set(defined_ids())
-    assert not undefined, f"{path.relative_to(ROOT)} cites {sorted(undefined)}, not in docs/model.md"
+    where = path.relative_to(ROOT)
+    assert not undefined, f"{where} cites {sorted(undefined)}, not defined in docs/model.md"
 
 
 def test_the_code_cites_the_model_doc_not_an_outside_file():

@@ -17,7 +17,7 @@ import pytest
 
 from tests.conftest import missing
 
-# Checked before the session's study (`made`) is built, so a machine without a browser skips at once.
+# Checked before the session's study (`made`) is built: without a browser the test skips at once.
 pytestmark = pytest.mark.usefixtures("chromium")
 
 
