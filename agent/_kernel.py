@@ -63,7 +63,7 @@ def run_kernel(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
                rng: np.random.Generator, iterations: int) -> Trace:
     """`run_reference`, compiled: the same arguments, the same `Trace`."""
     row, col = start
-    return _run(satisfaction, row, col, KernelParams.of(p), rng, iterations)
+    return _step_loop(satisfaction, row, col, KernelParams.of(p), rng, iterations)
 
 
 _warm = False
@@ -86,7 +86,7 @@ def new_memory(capacity: int) -> Memory:
 
 
 @njit(cache=True)
-def _run(sat, row, col, p, rng, iterations):
+def _step_loop(sat, row, col, p, rng, iterations):
     """One agent for up to `iterations` steps; the series cut to NI (see `run_reference`)."""
     side, m = sat.shape[0], sat.shape[2]
     K = 4 * m

@@ -116,7 +116,7 @@ def numbered_steps(function) -> list[int]:
 def test_the_kernel_keeps_the_reference_shape():
     """The fifteen numbered steps in both loops; each reference helper has an inlined numba twin."""
     assert numbered_steps(reference.run_reference) == list(range(1, 16))
-    assert numbered_steps(kernel._run.py_func) == list(range(1, 16))
+    assert numbered_steps(kernel._step_loop.py_func) == list(range(1, 16))
     helpers = [name for name, f in vars(reference).items()
                if inspect.isfunction(f) and f.__module__ == reference.__name__
                and name != "run_reference"]
