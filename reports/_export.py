@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime, timezone
+from importlib import metadata
 from pathlib import Path
 
 import optuna
@@ -17,8 +18,6 @@ HEADER = "# gw-tune parameter set:"
 
 def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
     """Every agent parameter of the trial, then a `provenance` mapping (ignored when read back)."""
-    from gw_tune import __version__
-
     params = trial_params(trial)
     names = metric_names(study)
     provenance = {
@@ -29,7 +28,7 @@ def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
         "fingerprint": study.user_attrs.get("fingerprint"),
         "confirmed": _confirmation(study, trial),
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-        "gw_tune": __version__,
+        "gw_tune": metadata.version("gw-tune"),
     }
     header = (f"{HEADER} study {study.study_name}, trial {trial.number}.\n"
               f"# Use with `gw-tune simulate --params FILE` or under a study's `fixed:`.\n")
