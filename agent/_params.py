@@ -154,7 +154,7 @@ LIMITS: dict[str, float] = {
     **{name: MAX_RATE for name in ("fatigue", "beta_s", "beta_l", "lambda_l", "lambda_m",
                                    "lambda_h", "eta")}}
 """Upper limits (docs/studies.md): beyond them a run's arrays or its time are unbounded, and no
-value of the model needs them (MODEL.md §8's ranges end at 10 and 4.99)."""
+value of the model needs them (docs/model.md §8: the ranges end at 10 and 4.99)."""
 
 
 def _validate(p: Params) -> None:

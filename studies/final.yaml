@@ -37,7 +37,8 @@ selection:            # only for a study whose confirmation race was skipped (--
   rule: mh-margin
   margin: 0.05
 confirm:
-  candidates: 12      # the race's cost is building the draws' worlds, not the candidates' runs
+  candidates: 30      # cheap: the race's cost is building the draws' worlds, not the runs (12 gave
+                      # the same pick for seeds 0 and 1 and a worse one for seed 2)
   block: 5            # 45 runs per candidate per block
   blocks: 6           # 30 draws at most: about 0.5x the search's own time
   confidence: 0.95
@@ -53,8 +54,8 @@ confirm:
 # 5.6 %; the paper's initial set about 10 %), and a set's observed deaths on 180 runs are mostly
 # luck (sd about 2.9). The race counts a set as within the limit only when the one-sided 95 %
 # Clopper-Pearson upper bound of its pooled rate is: with the 270 runs of 30 confirmation draws
-# that needs an observed rate of about 6 % or less for a 10 % limit, while a 5 % limit would
-# need about 2.5 %, which no set reaches. The search drops a trial only when its 180 runs put
+# that needs 18 deaths or fewer (6.7 %) for a 10 % limit, while a 5 % limit would need 7 or
+# fewer (2.6 %), which only the sets tuned for MH alone reach. The search drops a trial only when its 180 runs put
 # the rate confidently above 10 % (26 or more deaths), so sets that were unlucky on the search
 # draws stay in. (With the earlier `deaths <= 8` the search avoided the low-MWG region, where
 # sets die about as often as paper-final, and found no set better than it in both objectives.)
