@@ -1,13 +1,18 @@
 """The global-workspace agent of Garrido-Merchán, Molina and Mendoza (2020): docs/model.md in code.
 
-Importable without Optuna: environments, parameters, one run, and the nine-environment suite.
+Importable without Optuna: environments, parameters, one run, and the nine-environment suite;
+also the helpers the other packages share (the "did you mean" hint, the guarded YAML loader).
 """
 
-from agent._environment import SUITE, Environment, make_environment, prepare_environments
-from agent._params import Params
+from agent._environment import (SUITE, Environment, make_environment, parse_name,
+                                prepare_environments)
+from agent._kernel import warm_up
+from agent._params import MAX_ITERATIONS, Params
 from agent._simulate import METRICS, REGIMES, Result, Series, simulate
 from agent._suite import SUITE_COLUMNS, run_suite, suite_runs
+from agent._text import did_you_mean
+from agent._yaml import load_yaml_file
 
-__all__ = ["METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "Environment", "Params", "Result",
-           "Series", "make_environment", "prepare_environments", "run_suite", "simulate",
-           "suite_runs"]
+__all__ = ["MAX_ITERATIONS", "METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "Environment",
+           "Params", "Result", "Series", "did_you_mean", "load_yaml_file", "make_environment",
+           "parse_name", "prepare_environments", "run_suite", "simulate", "suite_runs", "warm_up"]

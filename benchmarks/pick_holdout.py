@@ -19,10 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import yaml
+import optuna
 
-from reports import choose
-from reports._validate import validate
+from reports import choose, validate
 from tuning import load_study, parse_study, run_race, run_study, trial_params
 
 
@@ -70,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--study", default="final")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # not a line per trial
     rows = []
     for seed in args.seeds:
         rows.append(one_seed(seed, args.trials, args.draws, args.study))

@@ -42,6 +42,9 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=200)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)  # not a log line per trial
     rows = [measure(args.study, args.trials, w, s) for w, s in ((2, "journal"), (1, "journal"),
                                                                 (1, "sqlite"))]
     speedup = rows[1]["wall_s"] / rows[0]["wall_s"]

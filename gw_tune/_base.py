@@ -40,7 +40,7 @@ def study_spec(args: argparse.Namespace):
 
 def check_suite_size(envs, draws: int, seed: int) -> None:
     """--draws, --envs and --seed within the limits a study file must keep (memory included)."""
-    from tuning._limits import check_suite
+    from tuning import check_suite
 
     check_suite(envs, draws, seed, lambda key, rule: UsageError(f"{key}: {rule}"), prefix="--")
 

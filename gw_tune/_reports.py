@@ -12,14 +12,10 @@ from gw_tune._base import UsageError, check_suite_size, command, log, read_stora
 def _stored(args: argparse.Namespace):
     """(study, its stored spec, the chosen trial) for report, validate and export."""
     from reports import choice_text, choose
-    from tuning import load
-    from tuning._run import stored_spec
+    from tuning import load, stored_spec
 
     study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
-    try:
-        spec = stored_spec(study)
-    except ValueError as exc:
-        raise RuntimeError(str(exc)) from None
+    spec = stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
     chosen = choose(study, spec.selection, args.trial)
     log(args, f"trial {chosen.number}: {choice_text(study, spec, args.trial)}")
     return study, spec, chosen
@@ -28,7 +24,7 @@ def _stored(args: argparse.Namespace):
 @command
 def cmd_report(args: argparse.Namespace) -> int:
     """Write a study's report directory (CSV tables, PNG plots, index.html) and print its path."""
-    from reports._report import write_report
+    from reports import write_report
 
     study, spec, chosen = _stored(args)
     out = Path(args.out) if args.out else Path("runs") / study.study_name / "report"
@@ -49,7 +45,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     """Re-run the chosen set and the paper's sets on fresh draws the study never used."""
     import pandas as pd
 
-    from reports._validate import validate
+    from reports import validate
     from tuning import trial_params
 
     if args.draws < 2:
@@ -81,8 +77,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 @command
 def cmd_export(args: argparse.Namespace) -> int:
     """Write the chosen parameter set (with its provenance) as a YAML file."""
-    from reports import export_document
-    from reports._export import RefusedOutput, write_export
+    from reports import RefusedOutput, export_document, write_export
 
     study, _, chosen = _stored(args)
     text = export_document(study, chosen)

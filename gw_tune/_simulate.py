@@ -21,8 +21,7 @@ def _load_params(spec: str):
 
 
 def _env_list(text: str | None) -> tuple[str, ...]:
-    from agent import SUITE
-    from agent._environment import parse_name
+    from agent import SUITE, parse_name
 
     if text is None:
         return SUITE

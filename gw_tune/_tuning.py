@@ -12,9 +12,7 @@ from gw_tune._base import UsageError, command, emit, log, read_storage, study_sp
 @command
 def cmd_run(args: argparse.Namespace) -> int:
     """Run a study until it holds --trials complete trials, then confirm its pick (the main job)."""
-    from tuning import ConfigError, build_sampler, describe, run_study
-    from tuning._progress import Progress
-    from tuning._run import last_failure
+    from tuning import ConfigError, Progress, build_sampler, describe, run_study
 
     if args.study is None:
         raise UsageError("give a study: gw-tune --study final --trials 200 (or a COMMAND; see --help)")
@@ -54,7 +52,7 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"stored in {where}")
     if result.complete < wanted:
         raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
-                           f"last failure: {last_failure(result.study)}")
+                           f"last failure: {result.last_failure}")
     if not args.no_confirm:
         from tuning import NothingToConfirm
 
@@ -85,16 +83,12 @@ def _confirm(args: argparse.Namespace, spec, study, *, blocks: int | None) -> No
 @command
 def cmd_confirm(args: argparse.Namespace) -> int:
     """Run, resume or extend a study's confirmation race and store its pick."""
-    from tuning import load
-    from tuning._run import stored_spec
+    from tuning import load, stored_spec
 
     if args.blocks is not None and args.blocks < 1:
         raise UsageError(f"--blocks must be >= 1, got {args.blocks}")
     study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
-    try:
-        spec = stored_spec(study)
-    except ValueError as exc:
-        raise RuntimeError(str(exc)) from None
+    spec = stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
     _confirm(args, spec, study, blocks=args.blocks)
     return 0
 

@@ -147,16 +147,10 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
-    if debug:  # Optuna's own log lines (tracebacks of failed trials included) come back
-        import optuna
-
-        import tuning._run  # noqa: F401 — it quietens Optuna on import
-
-        optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:
         args = build_parser().parse_args(argv)
         args.quiet = getattr(args, "quiet", False)
-        _one_line_warnings(args.quiet)
+        _library_output(args.quiet, debug)
         handler = _COMMANDS.get(args.command) if args.command else _COMMANDS.get("run")
         if handler is None:
             build_parser().print_help(sys.stderr)
@@ -181,11 +175,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
 
 
-def _one_line_warnings(quiet: bool) -> None:
-    """Library warnings (Optuna's out-of-range baseline, …) as one `warning:` line; none with -q."""
+def _library_output(quiet: bool, debug: bool) -> None:
+    """What the libraries may print, for this process and the workers it forks.
+
+    Optuna logs each failed trial with a traceback at WARNING; gw-tune prints one line per failure
+    instead, so Optuna logs errors only (`--debug` turns its warnings back on). Library warnings
+    (Optuna's out-of-range baseline, …) print as one `warning:` line; none with -q; Optuna's
+    ExperimentalWarning for features gw-tune relies on, never.
+    """
     import warnings
 
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING if debug else optuna.logging.ERROR)
     warnings.formatwarning = lambda message, *_args, **_kwargs: f"warning: {message}\n"
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
     if quiet:
         warnings.simplefilter("ignore")
 

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from agent import Params, suite_runs
-from tuning._spec import StudySpec
+from tuning import StudySpec
 
 
 def record_series(spec: StudySpec, params: Params) -> list[tuple[np.ndarray, np.ndarray]]:

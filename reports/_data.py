@@ -6,14 +6,13 @@ from typing import Any
 
 import optuna
 import pandas as pd
-from optuna.trial import FrozenTrial, TrialState
+from optuna.trial import FrozenTrial
 
 from agent import Params
 from reports._paper import published_table
 from reports._tables import paper_table
-from tuning import evaluate, feasible, metric_names, runs_frame
-from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_PARAMS, ATTR_WALL
-from tuning._spec import StudySpec
+from tuning import (StudySpec, baseline_name, evaluate, fail_reason, feasible, metric_names,
+                    runs_frame, summary, trial_with_params, wall_time)
 
 PAPER_SETS = ("initial", "paper-final")
 
@@ -29,9 +28,9 @@ def trials_table(study: optuna.Study) -> pd.DataFrame:
         row.update({f"constraint:{k}": v for k, v in t.constraints.items()})
         row["feasible"] = feasible(t)
         row["duration_s"] = t.duration.total_seconds() if t.duration else None
-        row["objective_s"] = t.user_attrs.get(ATTR_WALL)
-        row["baseline"] = t.user_attrs.get(ATTR_BASELINE)
-        row["fail_reason"] = t.user_attrs.get(ATTR_FAIL)
+        row["objective_s"] = wall_time(t)
+        row["baseline"] = baseline_name(t)
+        row["fail_reason"] = fail_reason(t)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -42,7 +41,7 @@ def pareto_table(study: optuna.Study, chosen: FrozenTrial) -> pd.DataFrame:
     rows = [{"number": t.number, "chosen": t.number == chosen.number,
              **{n: t.values[i] for i, n in enumerate(names)},
              **{f"constraint:{k}": v for k, v in t.constraints.items()},
-             "baseline": t.user_attrs.get(ATTR_BASELINE), **t.params} for t in study.best_trials]
+             "baseline": baseline_name(t), **t.params} for t in study.best_trials]
     table = pd.DataFrame(rows, columns=["number", "chosen", *names] if not rows else None)
     if rows:
         maximize = study.directions[0] == optuna.study.StudyDirection.MAXIMIZE
@@ -59,10 +58,8 @@ def paper_runs(study: optuna.Study, spec: StudySpec, preset: str) -> pd.DataFram
     """A paper set's runs on the study's draws: a stored trial with exactly those parameters
     (in the main study, the paper-final baseline), else simulated now with the study's seeds."""
     params = paper_set(spec, preset)
-    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-        if t.user_attrs.get(ATTR_PARAMS) == params.to_dict():
-            return runs_frame(t)
-    return evaluate(spec, params)[0]
+    stored = trial_with_params(study, params)
+    return runs_frame(stored) if stored is not None else evaluate(spec, params)[0]
 
 
 def environment_tables(study: optuna.Study, spec: StudySpec,
@@ -78,8 +75,6 @@ def environment_tables(study: optuna.Study, spec: StudySpec,
 
 def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
     """Key facts: fingerprint, provenance, counts by state, sampler, elapsed time."""
-    from tuning import summary
-
     info = summary(study)
     prov = info["provenance"] or {}
     trials = study.get_trials(deepcopy=False)

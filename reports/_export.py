@@ -11,7 +11,7 @@ import yaml
 from optuna.trial import FrozenTrial
 
 from reports._files import write_text
-from tuning import metric_names, stored_pick, trial_params
+from tuning import metric_names, stored_fingerprint, stored_pick, trial_params
 
 HEADER = "# gw-tune parameter set:"
 
@@ -25,7 +25,7 @@ def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
         "trial": trial.number,
         "values": {name: float(v) for name, v in zip(names, trial.values)},
         "constraints": {k: float(v) for k, v in trial.constraints.items()},
-        "fingerprint": study.user_attrs.get("fingerprint"),
+        "fingerprint": stored_fingerprint(study.user_attrs),
         "confirmed": _confirmation(study, trial),
         "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "gw_tune": metadata.version("gw-tune"),

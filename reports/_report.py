@@ -20,9 +20,8 @@ from reports._files import spreadsheet_safe, write_text, write_with
 from reports._html import Section, page, table_html
 from reports._selection import choice_text
 from reports._validate import DEFAULT_DRAWS, Validation, validate
-from tuning import load_race, metric_names, race_table, stored_pick, trial_params
-from tuning._objective import ATTR_BASELINE
-from tuning._spec import StudySpec
+from tuning import (StudySpec, baseline_trials, load_race, metric_names, race_table, stored_pick,
+                    trial_params)
 
 DPI = 110
 
@@ -53,9 +52,7 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
 
     names = metric_names(study)
     chosen_params = trial_params(chosen)
-    baselines = {t.user_attrs[ATTR_BASELINE]: t
-                 for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-                 if t.user_attrs.get(ATTR_BASELINE)}
+    baselines = baseline_trials(study)
 
     summary = summary_table(study, spec)
     trials = trials_table(study)

@@ -9,8 +9,7 @@ import optuna
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning import stored_pick
-from tuning._spec import SelectionSpec, StudySpec
+from tuning import SelectionSpec, StudySpec, stored_pick
 
 
 class NoFeasibleTrial(RuntimeError):

@@ -1,17 +1,38 @@
-"""The search: YAML studies, the Optuna objective, storage, workers and stored-study queries."""
+"""The search: YAML studies, the Optuna objective, storage, workers and stored-study queries.
 
-from tuning._confirm import NothingToConfirm, Pick, Race, load_race, race_table, run_race, stored_pick
+`_spec` parses study files, `_objective` is the objective, `_run` runs the workers, `_confirm` the
+confirmation race; `_storage` opens storages; `_schema` owns what a stored study holds (every
+user attr and its accessors) and `_inspect` reads stored studies.
+"""
+
+from tuning._confirm import NothingToConfirm, Race, load_race, race_table, run_race
 from tuning._inspect import StudyNotFound, feasible, list_studies, load, metric_names, summary
-from tuning._objective import aggregate, evaluate, make_objective, runs_frame, trial_params
+from tuning._limits import check_suite
+from tuning._objective import aggregate, evaluate, make_objective
+from tuning._progress import Progress
 from tuning._run import RunSummary, StudyMismatch, build_sampler, prepare_study, run_study
-from tuning._spec import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, ConfigError, StudySpec, load_study,
-                          parse_study)
+from tuning._schema import (NotAGwTuneStudy, Pick, aggregates, baseline_name, baseline_trials,
+                            fail_reason, runs_frame, stored_fingerprint, stored_pick, stored_spec,
+                            trial_params, trial_with_params, wall_time)
+from tuning._spec import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, ConfigError, SelectionSpec,
+                          StudySpec, load_study, parse_study)
 from tuning._stats import paired, rate_bounds, rate_interval
 from tuning._storage import DEFAULT_STORAGE, describe, open_storage
 
-__all__ = ["CONFIRM_FIRST_DRAW", "HOLDOUT_FIRST_DRAW", "NothingToConfirm", "Pick", "Race", "load_race", "paired",
-           "race_table", "rate_bounds", "rate_interval", "run_race", "stored_pick",
-           "DEFAULT_STORAGE", "ConfigError", "RunSummary", "StudyMismatch", "StudyNotFound",
-           "StudySpec", "aggregate", "build_sampler", "describe", "evaluate", "feasible",
-           "list_studies", "load", "load_study", "metric_names", "make_objective", "open_storage", "parse_study",
-           "prepare_study", "run_study", "runs_frame", "summary", "trial_params"]
+__all__ = [
+    # study files
+    "CONFIRM_FIRST_DRAW", "HOLDOUT_FIRST_DRAW", "ConfigError", "SelectionSpec", "StudySpec",
+    "check_suite", "load_study", "parse_study",
+    # running
+    "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "evaluate",
+    "make_objective", "prepare_study", "run_study",
+    # the confirmation race
+    "NothingToConfirm", "Pick", "Race", "load_race", "race_table", "run_race",
+    # storages and stored studies
+    "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
+    "baseline_trials", "describe", "fail_reason", "feasible", "list_studies", "load",
+    "metric_names", "open_storage", "runs_frame", "stored_fingerprint", "stored_pick",
+    "stored_spec", "summary", "trial_params", "trial_with_params", "wall_time",
+    # statistics
+    "paired", "rate_bounds", "rate_interval",
+]

@@ -23,12 +23,10 @@ import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import METRICS, prepare_environments, run_suite
-from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE, runs_frame, trial_params
+from tuning import _schema as schema
+from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
 from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfirmSpec, StudySpec
 from tuning._stats import Paired, holm, mean_bounds, over_limit_p, paired, rate_bounds
-
-RACE_PREFIX = "race:"  # race:<id>:meta, race:<id>:block:<b>
-ATTR_PICK = "pick"  # the last finished race's pick: {"race": id, "trial": n, ...}
 
 
 class NothingToConfirm(RuntimeError):
@@ -89,24 +87,6 @@ class Race:
         return [e for e in self.entries if e.dropped_at is None]
 
 
-@dataclasses.dataclass(frozen=True)
-class Pick:
-    """The race's winner and why; `confident` is False when no candidate is confidently within
-    every constraint (then the pick is the one with the lowest death rate)."""
-
-    race: str
-    trial: int
-    confident: bool
-    reason: str
-    blocks: int
-    draws: int
-    trials: int = 0
-    """COMPLETE trials in the study when the race started (its candidates came from those)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
 # ----------------------------------------------------------------------------- candidates
 
 def per_draw_values(runs: pd.DataFrame, spec: StudySpec) -> pd.DataFrame:
@@ -151,17 +131,13 @@ def select_candidates(study: optuna.Study, spec: StudySpec) -> tuple[list[Candid
     and repeats of a parameter set already in, stay out.
     """
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    baselines: dict[str, FrozenTrial] = {}
-    for t in complete:
-        name = t.user_attrs.get(ATTR_BASELINE)
-        if name and name not in baselines:
-            baselines[name] = t
+    baselines = schema.baseline_trials(study)
     reference = baselines.get(spec.confirm.reference) if spec.confirm.reference else None
     seen = {json.dumps(t.params, sort_keys=True) for t in baselines.values()}
     pool = []
     for t in complete:
         key = json.dumps(t.params, sort_keys=True)
-        if t.user_attrs.get(ATTR_BASELINE) or key in seen or any(v > 0 for v in t.constraints.values()):
+        if schema.baseline_name(t) or key in seen or any(v > 0 for v in t.constraints.values()):
             continue
         seen.add(key)
         pool.append(t)
@@ -194,10 +170,6 @@ def _race_id(candidates: list[Candidate], reference: int | None, settings: Confi
                        "settings": {**dataclasses.asdict(settings), "blocks": None},
                        "fingerprint": spec.fingerprint}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
-
-
-def _key(race: str, part: str) -> str:
-    return f"{RACE_PREFIX}{race}:{part}"
 
 
 def replay(spec: StudySpec, meta: dict[str, Any], blocks: list[dict[str, Any]],
@@ -322,17 +294,9 @@ def verdict(spec: StudySpec, race: Race) -> Pick:
 
 # ----------------------------------------------------------------------------- running
 
-def race_blocks(study: optuna.Study, race: str) -> list[dict[str, Any]]:
-    attrs = study.user_attrs
-    blocks = []
-    while _key(race, f"block:{len(blocks) + 1}") in attrs:
-        blocks.append(attrs[_key(race, f"block:{len(blocks) + 1}")])
-    return blocks
-
-
 def load_race(study: optuna.Study, spec: StudySpec, race_id: str,
               budget: int | None = None) -> Race | None:
-    meta = study.user_attrs.get(_key(race_id, "meta"))
+    meta = schema.race_meta(study, race_id)
     if meta is None:
         return None
     budget = budget or int(meta["settings"]["blocks"])
@@ -349,9 +313,9 @@ def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
         raise NothingToConfirm(f"study `{study.study_name}` has nothing to confirm: no complete trial "
                                f"that the search did not judge confidently over a constraint")
     race_id = _race_id(candidates, reference, settings, spec)
-    if _key(race_id, "meta") not in study.user_attrs:
+    if schema.race_meta(study, race_id) is None:
         complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
-        study.set_user_attr(_key(race_id, "meta"), {
+        schema.write_race_meta(study, race_id, {
             "id": race_id, "settings": dataclasses.asdict(settings), "reference": reference,
             "candidates": [dataclasses.asdict(c) for c in candidates],
             "complete_at_start": complete})
@@ -365,7 +329,7 @@ def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
         assert race is not None
         _log_block(race, log)
     pick = verdict(spec, race)
-    study.set_user_attr(ATTR_PICK, pick.to_dict())
+    schema.write_pick(study, pick)
     return race, pick
 
 
@@ -383,8 +347,7 @@ def _run_block(spec: StudySpec, study: optuna.Study, race: Race, log: Callable[[
                           draws=race.settings.block, seed=spec.suite.seed, envs=spec.suite.envs,
                           first_draw=first)
         runs[str(entry.trial)] = frame.to_dict(orient="list")
-    study.set_user_attr(_key(race.id, f"block:{number}"), {"draws": [draws[0], draws[-1]],
-                                                           "runs": runs})
+    schema.write_race_block(study, race.id, number, {"draws": [draws[0], draws[-1]], "runs": runs})
 
 
 def _log_block(race: Race, log: Callable[[str], None]) -> None:
@@ -396,17 +359,6 @@ def _log_block(race: Race, log: Callable[[str], None]) -> None:
             f"{len(race.alive)} candidate(s) left")
 
 
-def stored_pick(study: optuna.Study) -> Pick | None:
-    """The pick of the study's last finished race, if any."""
-    data = study.user_attrs.get(ATTR_PICK)
-    return Pick(**data) if data else None
-
-
-def search_values(trial: FrozenTrial) -> dict[str, float]:
-    """A trial's aggregates on the search draws (what the search saw)."""
-    return dict(trial.user_attrs.get(ATTR_AGGREGATES, {}))
-
-
 def race_table(spec: StudySpec, study: optuna.Study, race: Race) -> pd.DataFrame:
     """One row per candidate: search values, confirmed means with 95 % intervals, paired difference
     to the reference, the block it was dropped at, its death rate with bounds, its score."""
@@ -416,7 +368,7 @@ def race_table(spec: StudySpec, study: optuna.Study, race: Race) -> pd.DataFrame
     against = _yardstick(race)
     rows = []
     for e in race.entries:
-        seen = search_values(trials[e.trial])
+        seen = schema.aggregates(trials[e.trial])
         row: dict[str, Any] = {"trial": e.trial, "origin": e.candidate.origin,
                                "pick": pick is not None and pick.race == race.id and pick.trial == e.trial,
                                "status": f"dropped after block {e.dropped_at}: {e.reason}"

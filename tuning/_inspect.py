@@ -7,13 +7,10 @@ from typing import Any
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
-from agent._text import did_you_mean
-from tuning._confirm import ATTR_PICK
-from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE
+from agent import did_you_mean
+from tuning import _schema as schema
 from tuning._limits import check_name
-from tuning._run import ATTR_FINGERPRINT, ATTR_PROVENANCE, ATTR_SPEC
 from tuning._spec import ConfigError
-from tuning._storage import SESSION_PREFIX
 
 
 class StudyNotFound(LookupError):
@@ -59,7 +56,7 @@ def list_studies(storage: optuna.storages.BaseStorage) -> list[dict[str, Any]]:
                      "running": states.count(TrialState.RUNNING),
                      "waiting": states.count(TrialState.WAITING),
                      "feasible": sum(feasible(t) for t in trials),
-                     "fingerprint": frozen.user_attrs.get(ATTR_FINGERPRINT)})
+                     "fingerprint": schema.stored_fingerprint(frozen.user_attrs)})
     return rows
 
 
@@ -68,8 +65,8 @@ def trial_row(study: optuna.Study, trial: FrozenTrial) -> dict[str, Any]:
     row: dict[str, Any] = {"trial": trial.number}
     row.update({n: v for n, v in zip(names, trial.values or [])})
     row.update({f"constraint:{k}": v for k, v in trial.constraints.items()})
-    row["deaths"] = trial.user_attrs.get(ATTR_AGGREGATES, {}).get("deaths")
-    row["baseline"] = trial.user_attrs.get(ATTR_BASELINE)
+    row["deaths"] = schema.aggregates(trial).get("deaths")
+    row["baseline"] = schema.baseline_name(trial)
     row["params"] = dict(trial.params)
     return row
 
@@ -83,14 +80,13 @@ def summary(study: optuna.Study) -> dict[str, Any]:
     front = sorted(study.best_trials, key=lambda t: t.number)
     return {
         "study": study.study_name,
-        "fingerprint": attrs.get(ATTR_FINGERPRINT),
+        "fingerprint": schema.stored_fingerprint(attrs),
         "directions": [d.name.lower() for d in study.directions],
         "metrics": study.metric_names,
         "counts": counts,
-        "spec": attrs.get(ATTR_SPEC),
-        "provenance": attrs.get(ATTR_PROVENANCE),
-        "sessions": {k.removeprefix(SESSION_PREFIX): v for k, v in sorted(attrs.items())
-                     if k.startswith(SESSION_PREFIX)},
+        "spec": schema.stored_meaning(attrs) or None,
+        "provenance": schema.stored_provenance(attrs),
+        "sessions": schema.sessions(attrs),
         "pareto": [trial_row(study, t) for t in front],
-        "pick": attrs.get(ATTR_PICK),
+        "pick": schema.pick_record(attrs),
     }

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from agent._environment import parse_name
+from agent import parse_name
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}")
 """A study name: letters, digits and `._+-`, starting with a letter or digit, at most 100 long.

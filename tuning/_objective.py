@@ -11,17 +11,9 @@ import optuna
 import pandas as pd
 
 from agent import METRICS, Params, run_suite
+from tuning import _schema as schema
 from tuning._spec import DEATH_AGGREGATES, ParamSpec, StudySpec
 from tuning._stats import rate_bounds
-
-# User attrs every trial carries (reports read them; nothing is re-run).
-ATTR_RUNS = "runs"  # per-(draw, environment) metrics, as columns
-ATTR_PARAMS = "agent_params"  # the full agent Params the trial ran
-ATTR_AGGREGATES = "aggregates"  # metric means and the death count
-ATTR_WALL = "wall_time"  # seconds spent in the objective
-ATTR_FAIL = "fail_reason"
-ATTR_WORKER = "worker"  # host:pid:start of the process running the trial
-ATTR_BASELINE = "baseline"
 
 
 def suggest(trial: optuna.Trial, search: tuple[ParamSpec, ...]) -> dict[str, Any]:
@@ -71,18 +63,15 @@ def evaluate(spec: StudySpec, params: Params) -> tuple[pd.DataFrame, dict[str, f
 
 
 def make_objective(spec: StudySpec, worker: str) -> Callable[[optuna.Trial], tuple[float, ...]]:
-    """The objective of `spec`; failures store their reason in the `fail_reason` user attr."""
+    """The objective of `spec`; a failure stores its reason (`tuning._schema.record_failure`)."""
 
     def objective(trial: optuna.Trial) -> tuple[float, ...]:
-        trial.set_user_attr(ATTR_WORKER, worker)
+        schema.record_worker(trial, worker)
         start = time.perf_counter()
         try:
             params = spec.params_from(suggest(trial, spec.search))
             runs, agg = evaluate(spec, params)
-            trial.set_user_attr(ATTR_PARAMS, params.to_dict())
-            trial.set_user_attr(ATTR_RUNS, runs.to_dict(orient="list"))
-            trial.set_user_attr(ATTR_AGGREGATES, agg)
-            trial.set_user_attr(ATTR_WALL, time.perf_counter() - start)
+            schema.record_result(trial, params, runs, agg, time.perf_counter() - start)
             values = tuple(agg[o.metric] for o in spec.objectives)
             bad = [o.metric for o, v in zip(spec.objectives, values) if not math.isfinite(v)]
             if bad:
@@ -91,18 +80,9 @@ def make_objective(spec: StudySpec, worker: str) -> Callable[[optuna.Trial], tup
                 trial.set_constraint(name, constraint_value(spec, name, agg))
             return values
         except Exception as exc:
-            trial.set_user_attr(ATTR_FAIL, f"{type(exc).__name__}: {' '.join(str(exc).split())}")
-            trial.set_user_attr(ATTR_WALL, time.perf_counter() - start)
+            schema.record_failure(trial, f"{type(exc).__name__}: {' '.join(str(exc).split())}",
+                                  time.perf_counter() - start)
             raise
 
     return objective
 
-
-def trial_params(trial: optuna.trial.FrozenTrial) -> Params:
-    """The full agent parameter set a trial ran."""
-    return Params(**trial.user_attrs[ATTR_PARAMS])
-
-
-def runs_frame(trial: optuna.trial.FrozenTrial) -> pd.DataFrame:
-    """The per-(draw, environment) metrics a trial stored."""
-    return pd.DataFrame(trial.user_attrs[ATTR_RUNS])

@@ -11,7 +11,6 @@ import signal
 import sys
 import threading
 import time
-import warnings
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -20,26 +19,14 @@ import optuna
 from optuna.study import MaxTrialsCallback
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import Params
-from agent._environment import prepare_environments
-from agent._kernel import warm_up
-from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL, make_objective
+from agent import Params, prepare_environments, warm_up
+from tuning import _schema as schema
+from tuning._objective import make_objective
 from tuning._provenance import provenance
-from tuning._spec import ConfigError, SamplerSpec, StudySpec, parse_study
-from tuning._storage import (SESSION_PREFIX, SESSION_WORKERS, open_storage, reap_dead_trials,
-                             worker_id)
+from tuning._spec import ConfigError, SamplerSpec, StudySpec
+from tuning._storage import open_storage, reap_dead_trials, worker_id
 
-ATTR_FINGERPRINT = "fingerprint"
-ATTR_SPEC = "spec"
-ATTR_PROVENANCE = "provenance"
-ATTR_BASELINES_ENQUEUED = "baselines_enqueued"
 MAX_FAILURES = 25  # consecutive failed trials in one worker before it gives up
-
-# Optuna logs each failed trial with a traceback at WARNING; gw-tune prints one line per failure
-# instead (`--debug` turns Optuna's own logging back on).
-optuna.logging.set_verbosity(optuna.logging.ERROR)
-warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-
 
 class StudyMismatch(ConfigError):
     """The stored study was made from a different suite, search space or objectives."""
@@ -54,6 +41,11 @@ class RunSummary:
     elapsed: float
     objective_time: float
     """Sum of the objective's wall time over the trials completed in this run (all workers)."""
+
+    @property
+    def last_failure(self) -> str | None:
+        """The reason the study's last failed trial gives (None without one)."""
+        return last_failure(self.study)
 
 
 def build_sampler(spec: SamplerSpec, seed: int) -> optuna.samplers.BaseSampler:
@@ -97,7 +89,7 @@ def session_rank(attrs: dict[str, Any], key: str) -> int:
     Read after this session's record is written: of two sessions racing, the later reader sees
     more sessions, or both see both and their keys differ.
     """
-    keys = sorted(k for k in attrs if k.startswith(SESSION_PREFIX))
+    keys = schema.session_keys(attrs)
     return len(keys) * 1_000_003 + keys.index(key)
 
 
@@ -112,45 +104,28 @@ def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optu
         study = optuna.create_study(study_name=spec.name, storage=storage, directions=directions)
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=spec.name, storage=storage)
-        if ATTR_FINGERPRINT not in study.user_attrs:
+        if schema.stored_fingerprint(study.user_attrs) is None:
             time.sleep(1.0)  # another host may be setting it up right now
-    if ATTR_FINGERPRINT not in study.user_attrs and not study.get_trials(deepcopy=False):
-        _describe(study, spec)
+    if schema.stored_fingerprint(study.user_attrs) is None and not study.get_trials(deepcopy=False):
+        schema.describe_study(study, spec, provenance())
     check_fingerprint(spec, study)
     if [d.name.lower() for d in study.directions] != directions:
         raise StudyMismatch(f"{spec.path}: study `{spec.name}` has directions "
                             f"{[d.name.lower() for d in study.directions]}, the file {directions}")
-    if not study.user_attrs.get(ATTR_BASELINES_ENQUEUED):
+    if not schema.baselines_enqueued(study.user_attrs):
         for name in spec.baselines:
             params = Params.preset(name) if name in Params.PRESETS else Params.from_yaml(name)
-            study.enqueue_trial(spec.optuna_values(params), user_attrs={ATTR_BASELINE: name},
+            study.enqueue_trial(spec.optuna_values(params), user_attrs=schema.baseline_attrs(name),
                                 skip_if_exists=True)
-        study.set_user_attr(ATTR_BASELINES_ENQUEUED, True)
+        schema.mark_baselines_enqueued(study)
     return study
 
 
-def _describe(study: optuna.Study, spec: StudySpec) -> None:
-    study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(), "file": spec.path})
-    study.set_user_attr(ATTR_PROVENANCE, provenance())
-    study.set_metric_names([o.metric for o in spec.objectives])
-    study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)  # last: it marks the set-up complete
-
-
-def stored_spec(study: optuna.Study) -> StudySpec:
-    """The study's own definition, as stored when it was created (the YAML file may have moved on)."""
-    stored = study.user_attrs.get(ATTR_SPEC)
-    if not stored or "definition" not in stored:
-        raise ConfigError(f"study `{study.study_name}` was not made by gw-tune (no stored definition)")
-    definition = dict(stored["definition"])
-    definition["baselines"] = [b for b in definition.get("baselines", []) if b in Params.PRESETS]
-    return parse_study(definition, source=f"study `{study.study_name}` (stored definition)")
-
-
 def check_fingerprint(spec: StudySpec, study: optuna.Study) -> None:
-    stored = study.user_attrs.get(ATTR_FINGERPRINT)
+    stored = schema.stored_fingerprint(study.user_attrs)
     if stored == spec.fingerprint:
         return
-    old = study.user_attrs.get(ATTR_SPEC, {})
+    old = schema.stored_meaning(study.user_attrs)
     changed = [k for k in ("suite", "fixed", "search", "objectives", "constraints")
                if old.get(k) != spec.meaning()[k]]
     raise StudyMismatch(
@@ -183,17 +158,17 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
         log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): nothing to do")
         return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
     existing = len(study.get_trials(deepcopy=False))
-    session_key = f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}"
+    session_key = schema.new_session_key(worker_id())
     # One shape from the first write: the workers and seeds are lists, filled in as they exist.
     session = provenance(trials=trials, worker_count=workers, worker_seeds=[],
-                         **{SESSION_WORKERS: [worker_id()]})
-    study.set_user_attr(session_key, session)
+                         **{schema.SESSION_WORKERS: [worker_id()]})
+    schema.write_session(study, session_key, session)
     seeds = session_seeds(spec, existing, workers, session_rank(study.user_attrs, session_key))
     session["worker_seeds"] = seeds
-    study.set_user_attr(session_key, session)
+    schema.write_session(study, session_key, session)
 
     def record_workers(ids: list[str]) -> None:  # lets the reaper judge trials of dead workers
-        study.set_user_attr(session_key, {**session, SESSION_WORKERS: [worker_id(), *ids]})
+        schema.write_session(study, session_key, {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
 
     _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
@@ -259,7 +234,7 @@ class _Failures:
             self.streak = 0
             return
         self.streak += 1
-        self.log(f"trial {trial.number} failed: {trial.user_attrs.get(ATTR_FAIL, 'unknown reason')}")
+        self.log(f"trial {trial.number} failed: {schema.fail_reason(trial) or 'unknown reason'}")
         if self.streak >= self.limit:
             self.log(f"{self.limit} trials failed in a row: this worker stops")
             study.stop()
@@ -373,9 +348,9 @@ def _summary(study: optuna.Study, done_before: set[int], start: float) -> RunSum
     new = [t for t in done if t.number not in done_before]
     return RunSummary(study=study, complete=len(done), failed=count(study, TrialState.FAIL),
                       new_complete=len(new), elapsed=time.perf_counter() - start,
-                      objective_time=sum(float(t.user_attrs.get(ATTR_WALL, 0.0)) for t in new))
+                      objective_time=sum(schema.wall_time(t) or 0.0 for t in new))
 
 
 def last_failure(study: optuna.Study) -> str | None:
     failed = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
-    return failed[-1].user_attrs.get(ATTR_FAIL) if failed else None
+    return schema.fail_reason(failed[-1]) if failed else None

@@ -10,11 +10,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from agent import METRICS, SUITE, Params
-from agent._environment import parse_name
-from agent._params import MAX_ITERATIONS
-from agent._text import did_you_mean
-from agent._yaml import load_yaml_file
+from agent import (MAX_ITERATIONS, METRICS, SUITE, Params, did_you_mean, load_yaml_file,
+                   parse_name)
 from tuning._limits import (MAX_DESCRIPTION, MAX_DRAWS, MAX_SEED, check_name, check_sampler_options,
                             check_suite)
 

@@ -14,7 +14,7 @@ from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrial
 from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
-from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WORKER
+from tuning import _schema as schema
 from tuning._journal import (GuardedJournalBackend, JournalDamaged, locate_damage,
                              looks_like_journal)
 from tuning._spec import ConfigError
@@ -24,10 +24,6 @@ DEFAULT_STORAGE = "runs/gw-tune.journal"
 HEARTBEAT_INTERVAL = 5  # seconds, RDB storages only
 GRACE_PERIOD = 20
 MAX_RETRIES = 3
-SESSION_PREFIX = "session:"  # study user attrs, one per `gw-tune --study` invocation
-SESSION_WORKERS = "workers"  # in a session attr: the worker ids of that invocation
-ATTR_RETRIES = "retries"  # how often a dead worker's trial has been enqueued again
-ATTR_RETRY_OF = "retry_of"  # the number of the trial it repeats
 _RDB_PREFIXES = ("sqlite:", "postgresql", "mysql", "oracle", "mssql")
 
 
@@ -209,18 +205,6 @@ def _alive(worker: str) -> bool:
     return started == "?" or _start_time(pid) == started
 
 
-def listed_workers(attrs: dict[str, object]) -> list[str]:
-    """The worker ids every session lists (a malformed record, such as an older gw-tune's count
-    written before its list, lists none)."""
-    out = []
-    for key, value in attrs.items():
-        workers = value.get(SESSION_WORKERS) if key.startswith(SESSION_PREFIX) and \
-            isinstance(value, dict) else None
-        if isinstance(workers, list):
-            out.extend(w for w in workers if isinstance(w, str))
-    return out
-
-
 def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[int]:
     """Fail RUNNING trials whose worker process on this host is gone, and enqueue them again.
 
@@ -232,10 +216,10 @@ def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[
     reaped = []
     now = time.time()
     running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
-    listed = listed_workers(study.user_attrs) if running else []
+    listed = schema.listed_workers(study.user_attrs) if running else []
     any_worker_alive = any(_alive(w) for w in listed)
     for trial in running:
-        worker = trial.user_attrs.get(ATTR_WORKER)
+        worker = schema.worker_of(trial)
         if worker is not None:
             dead = not _alive(worker)
         else:
@@ -244,15 +228,11 @@ def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[
         if not dead:
             continue
         try:
-            study._storage.set_trial_user_attr(  # noqa: SLF001 — no public API for a running trial
-                trial._trial_id, ATTR_FAIL, f"worker {worker or '?'} died while running the trial")
+            schema.record_dead_worker(study, trial, f"worker {worker or '?'} died while running the trial")
             study.tell(trial.number, state=TrialState.FAIL)
         except (RuntimeError, ValueError):
             continue  # finished meanwhile
-        retries = int(trial.user_attrs.get(ATTR_RETRIES, 0))
-        if retries < MAX_RETRIES:
-            attrs = {k: v for k, v in trial.user_attrs.items() if k == ATTR_BASELINE}
-            study.enqueue_trial(trial.params, user_attrs={**attrs, ATTR_RETRIES: retries + 1,
-                                                          ATTR_RETRY_OF: trial.number})
+        if schema.retries(trial) < MAX_RETRIES:
+            study.enqueue_trial(trial.params, user_attrs=schema.retry_attrs(trial))
         reaped.append(trial.number)
     return reaped

@@ -18,7 +18,7 @@ from reports import choose
 from tests.tuning.conftest import TINY
 from tests.conftest import one_line_error
 from tuning import HOLDOUT_FIRST_DRAW, load_study, parse_study, run_study, stored_pick
-from tuning._run import stored_spec
+from tuning import stored_spec
 
 
 def test_report_prints_its_path_and_honours_trial(made, cli, tmp_path):

@@ -16,7 +16,7 @@ from reports._curves import alive_average
 from reports._hypervolume import hypervolume_2d, hypervolume_history
 from tuning import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, evaluate, feasible, runs_frame,
                     stored_pick)
-from tuning._run import stored_spec
+from tuning import stored_spec
 from tuning._spec import SelectionSpec
 
 FIGURES = ["pareto.png", "history.png", "importances.png", "curves.png", "path.png",

@@ -1,0 +1,106 @@
+"""Package boundaries: each package is used through its `__init__` (`__all__`), never through
+another package's `_private` module, and the layers agent → tuning → reports → gw_tune point one
+way. Tests may reach into private modules; the packages may not."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LAYERS = ("agent", "tuning", "reports", "gw_tune")
+"""Lowest first: a package may import only those before it (and itself)."""
+
+
+def imports(source: str) -> list[tuple[int, str, list[str]]]:
+    """(line, module, names) of every absolute import; `import a.b` gives ("a.b", [])."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found += [(node.lineno, alias.name, []) for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            found.append((node.lineno, node.module, [alias.name for alias in node.names]))
+    return found
+
+
+def violations(package: str, where: str, source: str) -> list[str]:
+    """What an import in `source` (a module of `package`) does wrong at the boundaries."""
+    bad = []
+    for line, module, names in imports(source):
+        top, *rest = module.split(".")
+        if top not in LAYERS or top == package:
+            continue
+        at = f"{where}:{line}"
+        if LAYERS.index(top) > LAYERS.index(package):
+            bad.append(f"{at}: {package} imports {module}, a layer above it")
+        if any(part.startswith("_") for part in rest):
+            bad.append(f"{at}: imports the private module {module}; use `from {top} import …`")
+        elif rest:
+            bad.append(f"{at}: imports the submodule {module}; use `from {top} import …`")
+        public = set(importlib.import_module(top).__all__)
+        for name in names:
+            if name not in public:
+                bad.append(f"{at}: `{name}` is not in {top}.__all__")
+    return bad
+
+
+def test_packages_use_each_other_only_through_their_public_api():
+    bad = []
+    for package in LAYERS:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            bad += violations(package, str(path.relative_to(ROOT)), path.read_text())
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("package", LAYERS)
+def test_every_public_name_exists(package):
+    module = importlib.import_module(package)
+    exported = module.__all__
+    assert exported and len(set(exported)) == len(exported)
+    assert [name for name in exported if not hasattr(module, name)] == []
+
+
+@pytest.mark.parametrize("source, problem", [
+    ("from tuning._objective import ATTR_BASELINE", "private module tuning._objective"),
+    ("import tuning._run", "private module tuning._run"),
+    ("from tuning import ATTR_BASELINE", "`ATTR_BASELINE` is not in tuning.__all__"),
+    ("from gw_tune import __version__", "a layer above it"),
+    ("from tuning.schema import x", "submodule tuning.schema"),
+])
+def test_the_check_finds_each_kind_of_violation(source, problem):
+    found = violations("reports", "x.py", source)
+    assert any(problem in line for line in found), found
+
+
+def test_the_check_allows_public_names_and_own_modules():
+    assert violations("reports", "x.py", "from tuning import feasible\nfrom reports._data import x\n"
+                                         "from agent import Params") == []
+
+
+SCHEMA = "tuning/_schema.py"
+
+
+def attr_accesses(source: str) -> list[int]:
+    """Lines that write a user attr, or read one by key, directly."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Attribute) and node.attr in ("set_user_attr", "set_trial_user_attr"):
+            lines.append(node.lineno)
+        target = node.value if isinstance(node, ast.Subscript) else (
+            node.func.value if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+            and node.func.attr == "get" else None)
+        if isinstance(target, ast.Attribute) and target.attr == "user_attrs":
+            lines.append(node.lineno)
+    return lines
+
+
+def test_only_the_schema_module_reads_or_writes_user_attrs():
+    """Every user attr a stored study holds is named, written and read in tuning/_schema.py."""
+    bad = [f"{path.relative_to(ROOT)}:{line}" for package in LAYERS
+           for path in sorted((ROOT / package).rglob("*.py")) if str(path.relative_to(ROOT)) != SCHEMA
+           for line in attr_accesses(path.read_text())]
+    assert not bad, "user attrs accessed outside tuning/_schema.py: " + ", ".join(bad)
+    assert sorted(attr_accesses('t.set_user_attr("x", 1)\nt.user_attrs.get("x")\nt.user_attrs["y"]')) == [1, 2, 3]

@@ -1,0 +1,295 @@
+"""What a stored study means: every user attr gw-tune writes, named here and read back here.
+
+Optuna stores a study's trials, parameters, values and constraints; everything else gw-tune needs
+to read a study back without re-running it is a user attr of the study or of a trial.
+
+Study attrs:
+    fingerprint          `StudySpec.fingerprint` of the file the study was made from; written last
+                         at set-up, so a study without it was never fully set up
+    spec                 `StudySpec.meaning()`, plus `definition` (`StudySpec.to_dict()`) and `file`
+    provenance           versions, commit, host and command of the session that created it
+    baselines_enqueued   true once the study's baselines are queued
+    session:<time>:<id>  one per run of the main job: provenance, `trials`, `worker_count`,
+                         `worker_seeds` and `workers` (the worker ids the reaper judges)
+    race:<id>:meta       a confirmation race: settings, reference, candidates, complete_at_start
+    race:<id>:block:<b>  its block b: the draws and every candidate's runs
+    pick                 the last finished race's pick (`Pick`)
+
+Trial attrs:
+    worker               the worker id of the process that ran it (`tuning._storage.worker_id`)
+    agent_params         the full agent `Params` it ran
+    runs                 its per-(draw, environment) metrics, as columns
+    aggregates           the metric means, `deaths` and `death_rate` over those runs
+    wall_time            seconds spent in the objective
+    fail_reason          why it failed, one line
+    baseline             the preset or parameter file an enqueued baseline repeats
+    retries, retry_of    on a trial enqueued again after its worker died: how often, and which trial
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import optuna
+import pandas as pd
+from optuna.trial import FrozenTrial, TrialState
+
+from agent import Params
+from tuning._spec import ConfigError, StudySpec, parse_study
+
+# ----------------------------------------------------------------------------- names
+
+ATTR_FINGERPRINT = "fingerprint"
+ATTR_SPEC = "spec"
+ATTR_PROVENANCE = "provenance"
+ATTR_BASELINES_ENQUEUED = "baselines_enqueued"
+SESSION_PREFIX = "session:"
+SESSION_WORKERS = "workers"  # in a session record: the worker ids of that session
+RACE_PREFIX = "race:"
+ATTR_PICK = "pick"
+
+ATTR_WORKER = "worker"
+ATTR_PARAMS = "agent_params"
+ATTR_RUNS = "runs"
+ATTR_AGGREGATES = "aggregates"
+ATTR_WALL = "wall_time"
+ATTR_FAIL = "fail_reason"
+ATTR_BASELINE = "baseline"
+ATTR_RETRIES = "retries"
+ATTR_RETRY_OF = "retry_of"
+
+
+class NotAGwTuneStudy(LookupError):
+    """The study has no usable stored definition (made by another tool, or by an older gw-tune)."""
+
+
+# ----------------------------------------------------------------------------- trials
+
+def record_worker(trial: optuna.Trial, worker: str) -> None:
+    trial.set_user_attr(ATTR_WORKER, worker)
+
+
+def record_result(trial: optuna.Trial, params: Params, runs: pd.DataFrame,
+                  aggregates: dict[str, float], wall: float) -> None:
+    trial.set_user_attr(ATTR_PARAMS, params.to_dict())
+    trial.set_user_attr(ATTR_RUNS, runs.to_dict(orient="list"))
+    trial.set_user_attr(ATTR_AGGREGATES, aggregates)
+    trial.set_user_attr(ATTR_WALL, wall)
+
+
+def record_failure(trial: optuna.Trial, reason: str, wall: float) -> None:
+    trial.set_user_attr(ATTR_FAIL, reason)
+    trial.set_user_attr(ATTR_WALL, wall)
+
+
+def record_dead_worker(study: optuna.Study, trial: FrozenTrial, reason: str) -> None:
+    """The failure reason of a RUNNING trial whose worker died (Optuna has no public API for
+    writing to another process's running trial)."""
+    study._storage.set_trial_user_attr(trial._trial_id, ATTR_FAIL, reason)  # noqa: SLF001
+
+
+def trial_params(trial: FrozenTrial) -> Params:
+    """The full agent parameter set a trial ran."""
+    return Params(**trial.user_attrs[ATTR_PARAMS])
+
+
+def runs_frame(trial: FrozenTrial) -> pd.DataFrame:
+    """The per-(draw, environment) metrics a trial stored."""
+    return pd.DataFrame(trial.user_attrs[ATTR_RUNS])
+
+
+def aggregates(trial: FrozenTrial) -> dict[str, float]:
+    """A trial's aggregates on the search draws (empty for a trial that did not complete)."""
+    return dict(trial.user_attrs.get(ATTR_AGGREGATES, {}))
+
+
+def baseline_name(trial: FrozenTrial) -> str | None:
+    """The preset or file a baseline trial repeats; None for a searched trial."""
+    return trial.user_attrs.get(ATTR_BASELINE)
+
+
+def fail_reason(trial: FrozenTrial) -> str | None:
+    return trial.user_attrs.get(ATTR_FAIL)
+
+
+def wall_time(trial: FrozenTrial) -> float | None:
+    """Seconds the trial spent in the objective (None for one that never reached it)."""
+    return trial.user_attrs.get(ATTR_WALL)
+
+
+def worker_of(trial: FrozenTrial) -> str | None:
+    return trial.user_attrs.get(ATTR_WORKER)
+
+
+def retry_attrs(trial: FrozenTrial) -> dict[str, Any]:
+    """User attrs of the trial that repeats `trial` (its worker died): a baseline stays one."""
+    attrs = {k: v for k, v in trial.user_attrs.items() if k == ATTR_BASELINE}
+    return {**attrs, ATTR_RETRIES: retries(trial) + 1, ATTR_RETRY_OF: trial.number}
+
+
+def retries(trial: FrozenTrial) -> int:
+    """How often the trial's parameters have been enqueued again after a dead worker."""
+    return int(trial.user_attrs.get(ATTR_RETRIES, 0))
+
+
+def baseline_attrs(name: str) -> dict[str, Any]:
+    """User attrs of an enqueued baseline trial."""
+    return {ATTR_BASELINE: name}
+
+
+def baseline_trials(study: optuna.Study) -> dict[str, FrozenTrial]:
+    """The first COMPLETE trial of each baseline, by baseline name."""
+    out: dict[str, FrozenTrial] = {}
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        name = baseline_name(trial)
+        if name and name not in out:
+            out[name] = trial
+    return out
+
+
+def trial_with_params(study: optuna.Study, params: Params) -> FrozenTrial | None:
+    """A COMPLETE trial that ran exactly `params`, if any."""
+    wanted = params.to_dict()
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        if trial.user_attrs.get(ATTR_PARAMS) == wanted:
+            return trial
+    return None
+
+
+# ----------------------------------------------------------------------------- the study
+
+def describe_study(study: optuna.Study, spec: StudySpec, provenance: dict[str, Any]) -> None:
+    """Store what the study is; the fingerprint goes last, as the mark of a complete set-up."""
+    study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(), "file": spec.path})
+    study.set_user_attr(ATTR_PROVENANCE, provenance)
+    study.set_metric_names([o.metric for o in spec.objectives])
+    study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)
+
+
+def stored_fingerprint(attrs: dict[str, Any]) -> str | None:
+    """The fingerprint in a study's user attrs (None: the set-up never finished)."""
+    return attrs.get(ATTR_FINGERPRINT)
+
+
+def stored_meaning(attrs: dict[str, Any]) -> dict[str, Any]:
+    """`StudySpec.meaning()` as stored when the study was made (empty if never stored)."""
+    return attrs.get(ATTR_SPEC) or {}
+
+
+def stored_provenance(attrs: dict[str, Any]) -> dict[str, Any] | None:
+    return attrs.get(ATTR_PROVENANCE)
+
+
+def stored_spec(study: optuna.Study) -> StudySpec:
+    """The study's own definition, as stored when it was created (the YAML file may have moved on)."""
+    stored = stored_meaning(study.user_attrs)
+    if "definition" not in stored:
+        raise NotAGwTuneStudy(f"study `{study.study_name}` was not made by gw-tune "
+                              f"(no stored definition)")
+    definition = dict(stored["definition"])
+    definition["baselines"] = [b for b in definition.get("baselines", []) if b in Params.PRESETS]
+    try:
+        return parse_study(definition, source=f"study `{study.study_name}` (stored definition)")
+    except ConfigError as exc:  # stored by a gw-tune whose rules differ: the data, not the user
+        raise NotAGwTuneStudy(str(exc)) from None
+
+
+def baselines_enqueued(attrs: dict[str, Any]) -> bool:
+    return bool(attrs.get(ATTR_BASELINES_ENQUEUED))
+
+
+def mark_baselines_enqueued(study: optuna.Study) -> None:
+    study.set_user_attr(ATTR_BASELINES_ENQUEUED, True)
+
+
+# ----------------------------------------------------------------------------- sessions
+
+def new_session_key(worker: str) -> str:
+    """The key of a new session record: its start time and the worker id of its process."""
+    return f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker}"
+
+
+def write_session(study: optuna.Study, key: str, record: dict[str, Any]) -> None:
+    study.set_user_attr(key, record)
+
+
+def session_keys(attrs: dict[str, Any]) -> list[str]:
+    return sorted(k for k in attrs if k.startswith(SESSION_PREFIX))
+
+
+def sessions(attrs: dict[str, Any]) -> dict[str, Any]:
+    """Every session record, keyed by what follows the prefix, oldest first."""
+    return {k.removeprefix(SESSION_PREFIX): attrs[k] for k in session_keys(attrs)}
+
+
+def listed_workers(attrs: dict[str, Any]) -> list[str]:
+    """The worker ids every session lists (a malformed record, such as an older gw-tune's count
+    written before its list, lists none)."""
+    out = []
+    for record in sessions(attrs).values():
+        workers = record.get(SESSION_WORKERS) if isinstance(record, dict) else None
+        if isinstance(workers, list):
+            out.extend(w for w in workers if isinstance(w, str))
+    return out
+
+
+# ----------------------------------------------------------------------------- races and the pick
+
+@dataclasses.dataclass(frozen=True)
+class Pick:
+    """The race's winner and why; `confident` is False when no candidate is confidently within
+    every constraint (then the pick is the one with the lowest death rate)."""
+
+    race: str
+    trial: int
+    confident: bool
+    reason: str
+    blocks: int
+    draws: int
+    trials: int = 0
+    """COMPLETE trials in the study when the race started (its candidates came from those)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def _race_key(race: str, part: str) -> str:
+    return f"{RACE_PREFIX}{race}:{part}"
+
+
+def race_meta(study: optuna.Study, race: str) -> dict[str, Any] | None:
+    return study.user_attrs.get(_race_key(race, "meta"))
+
+
+def write_race_meta(study: optuna.Study, race: str, meta: dict[str, Any]) -> None:
+    study.set_user_attr(_race_key(race, "meta"), meta)
+
+
+def race_blocks(study: optuna.Study, race: str) -> list[dict[str, Any]]:
+    """The race's stored blocks, in order (block b is stored as `race:<id>:block:<b>`)."""
+    attrs = study.user_attrs
+    blocks = []
+    while _race_key(race, f"block:{len(blocks) + 1}") in attrs:
+        blocks.append(attrs[_race_key(race, f"block:{len(blocks) + 1}")])
+    return blocks
+
+
+def write_race_block(study: optuna.Study, race: str, number: int, block: dict[str, Any]) -> None:
+    study.set_user_attr(_race_key(race, f"block:{number}"), block)
+
+
+def pick_record(attrs: dict[str, Any]) -> dict[str, Any] | None:
+    """The stored pick as written (`Pick.to_dict()`), if any."""
+    return attrs.get(ATTR_PICK) or None
+
+
+def stored_pick(study: optuna.Study) -> Pick | None:
+    """The pick of the study's last finished race, if any."""
+    data = pick_record(study.user_attrs)
+    return Pick(**data) if data else None
+
+
+def write_pick(study: optuna.Study, pick: Pick) -> None:
+    study.set_user_attr(ATTR_PICK, pick.to_dict())
