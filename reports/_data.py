@@ -18,21 +18,34 @@ PAPER_SETS = ("initial", "paper-final")
 
 
 def trials_table(study: optuna.Study) -> pd.DataFrame:
-    """Every trial: number, state, parameters, objective and constraint values, feasible, duration."""
-    rows = []
-    names = metric_names(study)
-    for t in study.get_trials(deepcopy=False):
-        row: dict[str, Any] = {"number": t.number, "state": t.state.name}
-        row.update({f"param:{k}": v for k, v in t.params.items()})
-        row.update({name: (t.values[i] if t.values else None) for i, name in enumerate(names)})
-        row.update({f"constraint:{k}": v for k, v in t.constraints.items()})
-        row["feasible"] = feasible(t)
-        row["duration_s"] = t.duration.total_seconds() if t.duration else None
-        row["objective_s"] = wall_time(t)
-        row["baseline"] = baseline_name(t)
-        row["fail_reason"] = fail_reason(t)
-        rows.append(row)
-    return pd.DataFrame(rows)
+    """Every trial: number, state, parameters, objective and constraint values, feasible, duration,
+    time in the objective, baseline, failure reason.
+
+    Optuna's `trials_dataframe` with the report's column names (`param:NAME`, the objectives'
+    names, `constraint:NAME`), and gw-tune's own attrs beside it.
+    """
+    frame = study.trials_dataframe(attrs=("number", "state", "params", "values", "constraints",
+                                          "duration"))
+    if frame.empty:
+        return frame
+    frame = frame.rename(columns=_report_names(study, frame.columns))
+    frame["duration_s"] = pd.to_timedelta(frame.pop("duration")).dt.total_seconds()
+    trials = {t.number: t for t in study.get_trials(deepcopy=False)}
+    for column, value in (("feasible", feasible), ("objective_s", wall_time),
+                          ("baseline", baseline_name), ("fail_reason", fail_reason)):
+        frame[column] = [value(trials[n]) for n in frame["number"]]
+    return frame
+
+
+def _report_names(study: optuna.Study, columns: pd.Index) -> dict[str, str]:
+    """trials_dataframe's column names → the report's (`values_MH` or `values_0` → `MH`, …)."""
+    names = {f"values_{key}": name for i, name in enumerate(metric_names(study))
+             for key in (i, name)}
+    for column in columns:
+        for prefix, short in (("params_", "param:"), ("constraints_", "constraint:")):
+            if column.startswith(prefix):
+                names[column] = short + column.removeprefix(prefix)
+    return names
 
 
 def pareto_table(study: optuna.Study, chosen: FrozenTrial) -> pd.DataFrame:

@@ -77,12 +77,10 @@ def _paired(per_draw: pd.DataFrame, spec: StudySpec) -> pd.DataFrame:
         if column == "MTI":  # a speed figure: it depends on run order and load, not on the set
             continue
         test = paired(a[column], b[column], CONFIDENCE)
-        diff = (a[column] - b[column]).to_numpy(dtype=float)
-        p = 2 * min(test.p_greater(), paired(b[column], a[column]).p_greater())
         row = {"metric": column, "chosen": float(a[column].mean()),
                "paper-final": float(b[column].mean()), "difference": test.mean,
-               "sd": float(diff.std(ddof=1)), "ci95_low": test.low, "ci95_high": test.high,
-               "p": min(p, 1.0), "draws": test.n}
+               "sd": float((a[column] - b[column]).std()), "ci95_low": test.low, "ci95_high": test.high,
+               "p": test.p, "draws": test.n}
         if column in directions:
             row["objective"] = directions[column]
             row["verdict"] = _verdict(test.low, test.high, directions[column])

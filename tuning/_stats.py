@@ -41,13 +41,15 @@ def over_limit_p(deaths: int, runs: int, limit: float) -> float:
 
 @dataclasses.dataclass(frozen=True)
 class Paired:
-    """A paired comparison a − b over n units (draws): mean, standard error, t, and its interval."""
+    """A paired comparison a − b over n units (draws): mean, standard error, t, its interval and
+    the two-sided p-value of "no difference"."""
 
     mean: float
     se: float
     n: int
     low: float
     high: float
+    p: float = 1.0
 
     @property
     def t(self) -> float:
@@ -74,10 +76,11 @@ def paired(a: Sequence[float], b: Sequence[float], confidence: float = 0.95) -> 
     if n < 2:
         return Paired(mean, math.inf, n, -math.inf, math.inf)
     se = float(diff.std(ddof=1) / math.sqrt(n))
-    if se == 0:
-        return Paired(mean, 0.0, n, mean, mean)
-    ci = stats.ttest_rel(a, b).confidence_interval(confidence_level=confidence)
-    return Paired(mean, se, n, float(ci.low), float(ci.high))
+    if se == 0:  # scipy gives NaN here; a difference that never varies is certain
+        return Paired(mean, 0.0, n, mean, mean, 0.0 if mean else 1.0)
+    test = stats.ttest_rel(a, b)
+    ci = test.confidence_interval(confidence_level=confidence)
+    return Paired(mean, se, n, float(ci.low), float(ci.high), float(test.pvalue))
 
 
 def mean_bounds(values: Sequence[float], confidence: float) -> tuple[float, float]:

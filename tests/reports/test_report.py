@@ -39,6 +39,34 @@ def test_trials_table(made):
         assert row.feasible == feasible(t)
 
 
+def test_trials_table_of_every_state():
+    """Failed, waiting and baseline trials keep their reason, state and name; times in seconds."""
+    import optuna
+    from optuna.trial import TrialState
+
+    from reports._data import trials_table
+    from tuning import _schema as schema
+
+    study = optuna.create_study(directions=["maximize", "minimize"])
+    study.set_metric_names(["MH", "MWG"])
+    study.enqueue_trial({"x": 0.5}, user_attrs=schema.baseline_attrs("paper-final"))
+    done = study.ask({"x": optuna.distributions.FloatDistribution(0, 1)})
+    done.set_constraint("deaths", -1.0)
+    study.tell(done, [9.0, 1.5])
+    failed = study.ask({"x": optuna.distributions.FloatDistribution(0, 1)})
+    schema.record_failure(failed, "ValueError: no", 0.25)
+    study.tell(failed, state=TrialState.FAIL)
+    study.enqueue_trial({"x": 0.1})
+    table = trials_table(study).set_index("number")
+    assert list(table["state"]) == ["COMPLETE", "FAIL", "WAITING"]
+    assert list(table.columns[:3]) == ["state", "param:x", "MH"]
+    assert table.loc[0, "MWG"] == 1.5 and table.loc[0, "constraint:deaths"] == -1.0
+    assert table.loc[0, "baseline"] == "paper-final" and bool(table.loc[0, "feasible"])
+    assert table.loc[1, "fail_reason"] == "ValueError: no" and table.loc[1, "objective_s"] == 0.25
+    assert not table.loc[1, "feasible"] and pd.isna(table.loc[2, "MH"])
+    assert table.loc[0, "duration_s"] >= 0 and pd.isna(table.loc[2, "duration_s"])
+
+
 def test_pareto_table_is_best_trials_with_the_chosen_marked(made):
     study, table = made.study(), read(made, "pareto.csv")
     assert sorted(table["number"]) == sorted(t.number for t in study.best_trials)

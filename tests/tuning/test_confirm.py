@@ -16,7 +16,7 @@ import yaml
 from tuning import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, load, open_storage, parse_study,
                     run_race, run_study, stored_pick)
 from tuning._confirm import race_blocks, select_candidates
-from tuning._stats import holm, over_limit_p, rate_bounds
+from tuning._stats import holm, over_limit_p, paired, rate_bounds
 
 from .conftest import TINY, gw_tune_subprocess
 
@@ -191,6 +191,16 @@ def test_rate_bound_hand_values():
 def test_over_limit_p_matches_the_binomial_tail():
     assert over_limit_p(5, 20, 0.1) == pytest.approx(scipy.stats.binom.sf(4, 20, 0.1))
     assert over_limit_p(0, 20, 0.0) == 1.0 and over_limit_p(1, 20, 0.0) == 0.0
+
+
+def test_paired_is_scipys_ttest_rel():
+    a, b = [9.1, 9.4, 8.8, 9.9, 9.0], [9.0, 9.1, 8.9, 9.2, 8.7]
+    test, expected = paired(a, b, 0.9), scipy.stats.ttest_rel(a, b)
+    ci = expected.confidence_interval(confidence_level=0.9)
+    assert (test.low, test.high, test.p) == pytest.approx((ci.low, ci.high, expected.pvalue), rel=1e-12)
+    assert test.t == pytest.approx(expected.statistic, rel=1e-12)
+    # A difference that never varies: scipy gives NaN; it is certain, or there is none.
+    assert paired([2.0, 3.0], [1.0, 2.0]).p == 0.0 and paired([1.0, 2.0], [1.0, 2.0]).p == 1.0
 
 
 def test_holm_step_down():
