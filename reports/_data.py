@@ -1,15 +1,20 @@
-"""The report's tables, computed from the stored study (nothing here draws or re-runs a trial)."""
+"""The report's tables and the figures' data, computed from the stored study (nothing here draws
+or re-runs a trial; `_plots` draws what these return)."""
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
+import warnings
 
 import optuna
 import pandas as pd
-from optuna.trial import FrozenTrial
+from optuna.study import StudyDirection
+from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
+from reports._hypervolume import hypervolume_history
 from reports._paper import published_table
+from reports._selection import rule_text
 from reports._tables import paper_table
 from tuning import (StudySpec, baseline_name, evaluate, fail_reason, feasible, metric_names,
                     runs_frame, summary, trial_with_params, wall_time)
@@ -104,8 +109,7 @@ def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
                   f"T = {spec.suite.iterations}, seed {spec.suite.seed}"),
         ("sampler", f"{spec.sampler.name} (seed {spec.sampler.seed}"
                     + (f", {spec.sampler.options}" if spec.sampler.options else "") + ")"),
-        ("selection", f"{spec.selection.rule}" + (f" (margin {spec.selection.margin:g})"
-                                                   if spec.selection.rule == "mh-margin" else "")),
+        ("selection", rule_text(spec)),
         ("trials", ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v) or "none"),
         ("elapsed", f"{elapsed:.1f} s from first start to last finish" if elapsed else "-"),
         ("trial time", f"{busy:.1f} s summed over trials"),
@@ -117,3 +121,59 @@ def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
         ("command", str(prov.get("command"))),
     ]
     return pd.DataFrame(rows, columns=["item", "value"])
+
+
+# ----------------------------------------------------------------------------- the figures' data
+
+def objectives(study: optuna.Study) -> list[tuple[str, str]]:
+    """(name, "maximize" or "minimize") of each objective, in order."""
+    return [(name, "maximize" if d == StudyDirection.MAXIMIZE else "minimize")
+            for name, d in zip(metric_names(study), study.directions)]
+
+
+def pareto_points(study: optuna.Study, chosen: FrozenTrial,
+                  baselines: dict[str, FrozenTrial]) -> pd.DataFrame:
+    """One row per COMPLETE trial: its number, objective values, whether it is feasible, on the
+    feasible Pareto front (`best_trials`) or the chosen trial, and the baseline it is (if one)."""
+    names = metric_names(study)
+    front = {t.number for t in study.best_trials}
+    baseline_of = {t.number: name for name, t in baselines.items()}
+    rows = [{"number": t.number, **dict(zip(names, t.values)), "feasible": feasible(t),
+             "front": t.number in front, "chosen": t.number == chosen.number,
+             "baseline": baseline_of.get(t.number)}
+            for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
+    return pd.DataFrame(rows, columns=["number", *names, "feasible", "front", "chosen", "baseline"])
+
+
+@dataclasses.dataclass(frozen=True)
+class History:
+    trials: pd.DataFrame
+    """One row per COMPLETE trial: number, feasible, each objective's value and, on feasible rows,
+    `best NAME`: the best feasible value so far."""
+    hypervolume: pd.DataFrame
+    """number, hypervolume: of the feasible front after each trial (empty unless two objectives)."""
+
+
+def history_data(study: optuna.Study) -> History:
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    trials = pd.DataFrame({"number": [t.number for t in complete],
+                           "feasible": [feasible(t) for t in complete]})
+    for i, (name, direction) in enumerate(objectives(study)):
+        trials[name] = [t.values[i] for t in complete]
+        ok = trials.loc[trials["feasible"], name]
+        trials[f"best {name}"] = ok.cummax() if direction == "maximize" else ok.cummin()
+    numbers, volumes = hypervolume_history(study)
+    return History(trials, pd.DataFrame({"number": numbers, "hypervolume": volumes}))
+
+
+def importance_data(study: optuna.Study) -> pd.DataFrame:
+    """Parameter importance per objective (PED-ANOVA; maximised objectives negated first, since it
+    assumes lower is better)."""
+    columns = {}
+    for i, (name, direction) in enumerate(objectives(study)):
+        sign = -1.0 if direction == "maximize" else 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            columns[name] = optuna.importance.get_param_importances(
+                study, target=lambda t, i=i, sign=sign: sign * t.values[i])
+    return pd.DataFrame(columns).fillna(0.0)

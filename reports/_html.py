@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import html
+from collections.abc import Callable
 
 import pandas as pd
 
@@ -56,33 +57,33 @@ class Section:
 
 
 def table_html(frame: pd.DataFrame, table_id: str, *, caption: str | None = None,
-               tall: bool = False, chosen_rows: list[int] | None = None, digits: int = 4,
+               tall: bool = False, mark: str | None = None, digits: int = 4,
                key_value: bool = False) -> str:
-    """A scrollable data table with an optional caption; `chosen_rows` are highlighted."""
-    frame = frame.astype(object).where(frame.notna(), "")  # None and NaN print as blanks
-    body = frame.to_html(index=False, table_id=table_id, classes="data kv" if key_value else "data",
-                         border=0, escape=True,
-                         formatters={c: _formatter(digits) for c in frame.columns})
-    for row in chosen_rows or []:
-        body = _mark_row(body, row)
-    head = f"<h3>{html.escape(caption)}</h3>" if caption else ""
-    return f'{head}<div class="scroll{" tall" if tall else ""}">{body}</div>'
+    """A scrollable data table with an optional caption; the rows whose boolean column `mark` is
+    true are highlighted (class "chosen")."""
+    marked = frame[mark].eq(True).tolist() if mark else [False] * len(frame)
+    cell = _formatter(digits)
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
+    rows = []
+    for chosen, values in zip(marked, frame.itertuples(index=False, name=None)):
+        cells = "".join(f"<td>{html.escape(cell(v))}</td>" for v in values)
+        rows.append(f'<tr class="chosen">{cells}</tr>' if chosen else f"<tr>{cells}</tr>")
+    classes = "data kv" if key_value else "data"
+    body = (f'<table id="{html.escape(table_id)}" class="{classes}">\n'
+            f"<thead><tr>{head}</tr></thead>\n<tbody>\n" + "\n".join(rows) + "\n</tbody>\n</table>")
+    title = f"<h3>{html.escape(caption)}</h3>" if caption else ""
+    return f'{title}<div class="scroll{" tall" if tall else ""}">{body}</div>'
 
 
-def _formatter(digits: int):
-    def format_cell(value) -> str:
+def _formatter(digits: int) -> Callable[[object], str]:
+    """A cell's text: floats to `digits` places, missing values blank, anything else as str()."""
+    def format_cell(value: object) -> str:
+        if value is None or (pd.api.types.is_scalar(value) and pd.isna(value)):
+            return ""
         if isinstance(value, bool) or not isinstance(value, float):
             return str(value)
         return f"{value:.{digits}f}"
     return format_cell
-
-
-def _mark_row(table_html: str, index: int) -> str:
-    """Add class="chosen" to body row `index` (pandas gives the header row a style attribute)."""
-    parts = table_html.split("<tr>")  # parts[i + 1] starts body row i
-    if not 0 <= index < len(parts) - 1:
-        return table_html
-    return "<tr>".join(parts[:index + 1]) + '<tr class="chosen">' + "<tr>".join(parts[index + 1:])
 
 
 def page(title: str, subtitle: str, sections: list[Section]) -> str:

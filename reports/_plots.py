@@ -1,105 +1,83 @@
-"""The report's figures. Each function takes computed data and returns a matplotlib Figure.
+"""The report's figures. Each function takes computed data (`_data`, `_curves`, the race's table)
+and returns a matplotlib Figure; nothing here reads a study.
 
 Figures are built with the object API (no pyplot), so nothing is left open in a global registry.
 """
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
-import optuna
 import pandas as pd
 from matplotlib.figure import Figure
-from optuna.study import StudyDirection
-from optuna.trial import FrozenTrial, TrialState
 
 from agent import Environment
-from reports._hypervolume import hypervolume_history
-from tuning import feasible, metric_names
+from reports._data import History
 
 WIDTH = 9.0  # inches: legible at page width at 110 dpi
 SET_COLOURS = {"chosen": "#d62728", "initial": "#7f7f7f", "paper-final": "#1f77b4"}
 
 
-def _arrow(direction: StudyDirection) -> str:
-    return "higher is better" if direction == StudyDirection.MAXIMIZE else "lower is better"
+def _arrow(direction: str) -> str:
+    return "higher is better" if direction == "maximize" else "lower is better"
 
 
-def pareto_figure(study: optuna.Study, chosen: FrozenTrial, baselines: dict[str, FrozenTrial],
+def pareto_figure(points: pd.DataFrame, objectives: list[tuple[str, str]], title: str,
                   chosen_label: str = "chosen") -> Figure:
-    """Second objective (x) against the first (y): feasible, infeasible, the front, chosen, paper."""
-    names = metric_names(study)
+    """Second objective (x) against the first (y): feasible, infeasible, the front, the baselines
+    and the chosen trial (`points` as `_data.pareto_points` computes them)."""
     fig = Figure(figsize=(WIDTH, 5.5), layout="constrained")
     ax = fig.add_subplot()
-    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    if len(names) < 2:
+    if len(objectives) < 2:
         ax.text(0.5, 0.5, "single-objective study: no Pareto front", ha="center", transform=ax.transAxes)
         return fig
+    (y, y_direction), (x, x_direction) = objectives[:2]
     for ok, style in ((False, dict(marker="x", color="#bbbbbb", label="infeasible")),
                       (True, dict(marker="o", color="#6baed6", label="feasible", alpha=0.7))):
-        pts = np.array([t.values[:2] for t in complete if feasible(t) == ok]).reshape(-1, 2)
-        ax.scatter(pts[:, 1], pts[:, 0], s=22, linewidths=1, **style)
-    front = sorted(study.best_trials, key=lambda t: t.values[1])
-    if front:
-        ax.plot([t.values[1] for t in front], [t.values[0] for t in front], "-", color="#08519c",
-                marker="o", markersize=5, label="feasible Pareto front")
-    for name, trial in baselines.items():
-        ax.scatter(trial.values[1], trial.values[0], marker="s", s=90, edgecolor="black",
-                   color=SET_COLOURS.get(name, "#ff7f0e"), zorder=5,
-                   label=f"baseline {name} (trial {trial.number}"
-                         f"{'' if feasible(trial) else ', infeasible'})")
-    ax.scatter(chosen.values[1], chosen.values[0], marker="*", s=320, color=SET_COLOURS["chosen"],
-               edgecolor="black", zorder=6, label=f"{chosen_label} (trial {chosen.number})")
-    ax.set_xlabel(f"{names[1]} ({_arrow(study.directions[1])})")
-    ax.set_ylabel(f"{names[0]} ({_arrow(study.directions[0])})")
-    ax.set_title(f"Study {study.study_name}: {len(complete)} complete trials")
+        pts = points[points["feasible"] == ok]
+        ax.scatter(pts[x], pts[y], s=22, linewidths=1, **style)
+    front = points[points["front"]].sort_values(x, kind="stable")
+    if not front.empty:
+        ax.plot(front[x], front[y], "-", color="#08519c", marker="o", markersize=5,
+                label="feasible Pareto front")
+    for _, row in points[points["baseline"].notna()].iterrows():
+        ax.scatter(row[x], row[y], marker="s", s=90, edgecolor="black",
+                   color=SET_COLOURS.get(row["baseline"], "#ff7f0e"), zorder=5,
+                   label=f"baseline {row['baseline']} (trial {row['number']}"
+                         f"{'' if row['feasible'] else ', infeasible'})")
+    for _, row in points[points["chosen"]].iterrows():
+        ax.scatter(row[x], row[y], marker="*", s=320, color=SET_COLOURS["chosen"],
+                   edgecolor="black", zorder=6, label=f"{chosen_label} (trial {row['number']})")
+    ax.set_xlabel(f"{x} ({_arrow(x_direction)})")
+    ax.set_ylabel(f"{y} ({_arrow(y_direction)})")
+    ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=9)
     return fig
 
 
-def history_figure(study: optuna.Study) -> Figure:
+def history_figure(history: History, objectives: list[tuple[str, str]]) -> Figure:
     """Each objective over trials (best feasible so far as a line), and the hypervolume."""
-    names = metric_names(study)
-    numbers, volumes = hypervolume_history(study)
-    rows = len(names) + (1 if numbers else 0)
+    trials, volume = history.trials, history.hypervolume
+    rows = len(objectives) + (0 if volume.empty else 1)
     fig = Figure(figsize=(WIDTH, 2.6 * rows), layout="constrained")
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
-    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    for i, (ax, name, direction) in enumerate(zip(axes, names, study.directions)):
-        ok = [t for t in complete if feasible(t)]
-        bad = [t for t in complete if not feasible(t)]
-        ax.scatter([t.number for t in bad], [t.values[i] for t in bad], s=10, color="#cccccc",
-                   label="infeasible")
-        ax.scatter([t.number for t in ok], [t.values[i] for t in ok], s=12, color="#3182bd",
-                   label="feasible")
-        best = (np.maximum if direction == StudyDirection.MAXIMIZE else np.minimum).accumulate(
-            [t.values[i] for t in ok]) if ok else []
-        ax.step([t.number for t in ok], best, where="post", color="#d62728", label="best feasible")
+    ok, bad = trials[trials["feasible"]], trials[~trials["feasible"]]
+    for ax, (name, direction) in zip(axes, objectives):
+        ax.scatter(bad["number"], bad[name], s=10, color="#cccccc", label="infeasible")
+        ax.scatter(ok["number"], ok[name], s=12, color="#3182bd", label="feasible")
+        ax.step(ok["number"], ok[f"best {name}"], where="post", color="#d62728",
+                label="best feasible")
         ax.set_ylabel(name)
         ax.set_title(f"{name} per trial ({_arrow(direction)})", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="best")
-    if numbers:
-        axes[-1].plot(numbers, volumes, color="#31a354")
+    if not volume.empty:
+        axes[-1].plot(volume["number"], volume["hypervolume"], color="#31a354")
         axes[-1].set_ylabel("hypervolume")
         axes[-1].set_title("Hypervolume of the feasible front", fontsize=10)
         axes[-1].grid(alpha=0.3)
     axes[-1].set_xlabel("trial number")
     return fig
-
-
-def importance_data(study: optuna.Study) -> pd.DataFrame:
-    """Parameter importance per objective (PED-ANOVA; maximised objectives negated first)."""
-    columns = {}
-    for i, (name, direction) in enumerate(zip(metric_names(study), study.directions)):
-        sign = -1.0 if direction == StudyDirection.MAXIMIZE else 1.0
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            columns[name] = optuna.importance.get_param_importances(
-                study, target=lambda t, i=i, sign=sign: sign * t.values[i])
-    return pd.DataFrame(columns).fillna(0.0)
 
 
 def importance_figure(importances: pd.DataFrame) -> Figure:

@@ -14,8 +14,9 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import make_environment, simulate
 from reports import _plots as plots
 from reports._curves import alive_average, record_series
-from reports._data import (PAPER_SETS, environment_tables, pareto_table, paper_set,
-                           summary_table, trials_table)
+from reports._data import (PAPER_SETS, environment_tables, history_data, importance_data,
+                           objectives, paper_set, pareto_points, pareto_table, summary_table,
+                           trials_table)
 from reports._files import spreadsheet_safe, write_text, write_with
 from reports._html import Section, page, table_html
 from reports._selection import choice_text
@@ -73,10 +74,13 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     log("drawing the figures")
     label = ("confirmed pick" if pick is not None and pick.trial == chosen.number and trial_override is None
              else "chosen")
-    png(plots.pareto_figure(study, chosen, baselines, label), "pareto.png")
+    complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
+    png(plots.pareto_figure(pareto_points(study, chosen, baselines), objectives(study),
+                            f"Study {study.study_name}: {complete} complete trials", label),
+        "pareto.png")
     if race_frame is not None:
         png(plots.confirmation_figure(race_frame, names), "confirmation.png")
-    png(plots.history_figure(study), "history.png")
+    png(plots.history_figure(history_data(study), objectives(study)), "history.png")
     importances = _importances(study, notes)
     if importances is not None:
         csv(importances.reset_index(names="parameter"), "importances.csv")
@@ -115,7 +119,6 @@ def _confirmation_section(spec: StudySpec, race, frame: pd.DataFrame | None) -> 
                             "--no-confirm, or stopped before): the chosen trial is the search's, "
                             "measured on the search draws only. gw-tune confirm --study NAME runs it.")
     c = race.settings
-    rows = frame.index[frame["pick"]].tolist()
     limits = ", ".join(f"{k} {v:g}" for k, v in spec.constraints.items()) or "none"
     return (section
             .text(f"Race {race.id}: {len(race.entries)} candidates (the top {c.candidates} search "
@@ -132,7 +135,7 @@ def _confirmation_section(spec: StudySpec, race, frame: pd.DataFrame | None) -> 
             .image("confirmation.png", "Each candidate's move from its search values to its "
                                        "confirmed means")
             .table(frame, "t-confirmation", caption="Candidates (the pick highlighted)",
-                   chosen_rows=rows))
+                   mark="pick"))
 
 
 def _importances(study: optuna.Study, notes: list[str]) -> pd.DataFrame | None:
@@ -141,7 +144,7 @@ def _importances(study: optuna.Study, notes: list[str]) -> pd.DataFrame | None:
         notes.append("parameter importances need at least 3 complete trials with searched parameters")
         return None
     try:
-        return plots.importance_data(study)
+        return importance_data(study)
     except (RuntimeError, ValueError, ZeroDivisionError) as exc:
         notes.append(f"parameter importances could not be computed: {exc}")
         return None
@@ -155,7 +158,6 @@ def _constraint_text(spec: StudySpec, trial: FrozenTrial) -> str:
 
 def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_env, has_importances,
               check: Validation, names, chosen_params) -> list[Section]:
-    chosen_row = pareto.index[pareto["chosen"]].tolist() if "chosen" in pareto else []
     values = ", ".join(f"{n} {v:.4f}" for n, v in zip(names, chosen.values))
     params = pd.DataFrame({"parameter": list(chosen_params.to_dict()),
                            "value": [f"{v:.4g}" if isinstance(v, float) else str(v)
@@ -181,7 +183,7 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
               "feasible Pareto set (best_trials); squares are the baseline trials: the paper's values of "
               "the searched parameters in the study's world.", note=True)
         .table(pareto, "t-pareto", caption="Feasible Pareto set (chosen row highlighted)",
-               chosen_rows=chosen_row),
+               mark="chosen"),
         Section("environments", "Per environment")
         .text(f"Means over the study's {spec.suite.draws} draws (seed {spec.suite.seed}, T = "
               f"{spec.suite.iterations}) in the paper's layout; deaths counts runs. The paper's sets run "

@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 
 import optuna
 from optuna.study import StudyDirection
@@ -24,13 +26,7 @@ def _sign(direction: StudyDirection) -> float:
 def choose(study: optuna.Study, selection: SelectionSpec, trial: int | None = None,
            *, confirmed: bool = True) -> FrozenTrial:
     """The trial `--trial N` names, else the stored pick of the confirmation race, else (no race
-    yet, or `confirmed=False`) the one the rule picks from the feasible Pareto set.
-
-    mh-margin: among feasible trials whose first objective is within `margin` of its best feasible
-    value, the best second objective (ties: the better first objective, then the lower number).
-    knee: on the feasible Pareto set, each objective scaled to [0, 1] (0 = best), the trial nearest
-    the ideal point.
-    """
+    yet, or `confirmed=False`) the one the study's rule picks from the feasible Pareto set."""
     if trial is not None:
         return _by_number(study, trial)
     pick = stored_pick(study) if confirmed else None
@@ -41,16 +37,43 @@ def choose(study: optuna.Study, selection: SelectionSpec, trial: int | None = No
         raise NoFeasibleTrial(f"study `{study.study_name}` has no feasible trial: no COMPLETE trial "
                               f"meets its constraints; run more trials or relax `constraints`")
     signs = [_sign(d) for d in study.directions]
-    if len(signs) == 1:
-        return max(front, key=lambda t: (signs[0] * t.values[0], -t.number))
-    if selection.rule == "knee":
-        return _knee(front, signs)
+    return rule(selection, len(signs)).pick(front, signs, selection)
+
+
+# ----------------------------------------------------------------------------- the rules
+# Each rule is a function that picks a trial from the feasible Pareto set and one that says what
+# it does; `rule_text` describes exactly what `choose` runs.
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    pick: Callable[[list[FrozenTrial], list[float], SelectionSpec], FrozenTrial]
+    """(front, signs (+1 where larger is better), settings) → the chosen trial."""
+    text: Callable[[list[tuple[str, str]], SelectionSpec], str]
+    """(objectives as (metric, direction), settings) → what `pick` does, in words."""
+
+
+def _best(front: list[FrozenTrial], signs: list[float], _: SelectionSpec) -> FrozenTrial:
+    return max(front, key=lambda t: (signs[0] * t.values[0], -t.number))
+
+
+def _best_text(objectives: list[tuple[str, str]], _: SelectionSpec) -> str:
+    metric, direction = objectives[0]
+    return f"the feasible trial with the {_most(direction)} {metric} (a single objective)"
+
+
+def _mh_margin(front: list[FrozenTrial], signs: list[float], selection: SelectionSpec) -> FrozenTrial:
     best = max(signs[0] * t.values[0] for t in front)
     near = [t for t in front if signs[0] * t.values[0] >= best - selection.margin]
     return max(near, key=lambda t: (signs[1] * t.values[1], signs[0] * t.values[0], -t.number))
 
 
-def _knee(front: list[FrozenTrial], signs: list[float]) -> FrozenTrial:
+def _mh_margin_text(objectives: list[tuple[str, str]], selection: SelectionSpec) -> str:
+    (first, way), (second, second_way) = objectives[:2]
+    return (f"among feasible trials whose {first} is within {selection.margin:g} of the "
+            f"{_most(way)} feasible {first}, the {_most(second_way)} {second} (rule mh-margin)")
+
+
+def _knee(front: list[FrozenTrial], signs: list[float], _: SelectionSpec) -> FrozenTrial:
     scaled = []
     for i, sign in enumerate(signs):
         values = [sign * t.values[i] for t in front]
@@ -59,6 +82,34 @@ def _knee(front: list[FrozenTrial], signs: list[float]) -> FrozenTrial:
     distance = [math.hypot(*point) for point in zip(*scaled)]
     return min(zip(distance, [t.number for t in front], front))[2]
 
+
+def _knee_text(objectives: list[tuple[str, str]], _: SelectionSpec) -> str:
+    return ("the knee of the feasible Pareto set: each objective scaled to [0, 1] over the set "
+            "(0 = best), the trial nearest the ideal point (rule knee)")
+
+
+SINGLE_OBJECTIVE = Rule(_best, _best_text)
+RULES: dict[str, Rule] = {"mh-margin": Rule(_mh_margin, _mh_margin_text),
+                          "knee": Rule(_knee, _knee_text)}
+"""The `selection.rule`s of a study with two or more objectives (one objective has one rule)."""
+
+
+def rule(selection: SelectionSpec, objectives: int) -> Rule:
+    """The rule `choose` applies for these settings and that many objectives."""
+    return SINGLE_OBJECTIVE if objectives < 2 else RULES[selection.rule]
+
+
+def rule_text(spec: StudySpec) -> str:
+    """The study's selection rule, in words."""
+    objectives = [(o.metric, o.direction) for o in spec.objectives]
+    return rule(spec.selection, len(objectives)).text(objectives, spec.selection)
+
+
+def _most(direction: str) -> str:
+    return "highest" if direction == "maximize" else "lowest"
+
+
+# ----------------------------------------------------------------------------- lookups and words
 
 def _by_number(study: optuna.Study, number: int) -> FrozenTrial:
     trials = study.get_trials(deepcopy=False)
@@ -87,13 +138,3 @@ def choice_text(study: optuna.Study, spec: StudySpec, trial_override: int | None
                 f"confirmation draws{stale}")
     return f"not confirmed (no confirmation race has run): {rule_text(spec)}"
 
-
-def rule_text(spec: StudySpec) -> str:
-    """The `selection` rule of `choose`, in words."""
-    names = [o.metric for o in spec.objectives]
-    if len(names) < 2:
-        return f"the feasible trial with the best {names[0]}"
-    if spec.selection.rule == "knee":
-        return "the knee of the feasible Pareto set (nearest the ideal point, objectives scaled to [0, 1])"
-    return (f"among feasible trials with {names[0]} within {spec.selection.margin:g} of the best "
-            f"feasible {names[0]}, the best {names[1]} (rule mh-margin)")

@@ -197,3 +197,93 @@ def test_page_lists_every_table_and_image(made):
     for name in FIGURES:
         assert f'src="{name}"' in text
     assert "http" not in text.replace('content="width=device-width', "")  # no network use
+
+
+def test_figure_data(made):
+    """What the Pareto and history figures draw, computed from the study (the drawing only gets
+    these frames)."""
+    from reports._data import history_data, pareto_points
+    from tuning import baseline_trials
+
+    study = made.study()
+    chosen = choose(study, stored_spec(study).selection)
+    points = pareto_points(study, chosen, baseline_trials(study)).set_index("number")
+    complete = [t for t in study.trials if t.state.name == "COMPLETE"]
+    assert list(points.index) == [t.number for t in complete]
+    assert set(points.index[points["front"]]) == {t.number for t in study.best_trials}
+    assert list(points.index[points["chosen"]]) == [chosen.number]
+    assert points["baseline"].dropna().to_dict() == {0: "paper-final", 1: "initial"}
+    assert list(points["MWG"]) == [t.values[1] for t in complete]
+
+    history = history_data(study)
+    ok = history.trials[history.trials["feasible"]]
+    assert list(ok["best MH"]) == list(np.maximum.accumulate([t.values[0] for t in complete if feasible(t)]))
+    assert list(ok["best MWG"]) == list(np.minimum.accumulate(ok["MWG"]))
+    assert history.trials.loc[~history.trials["feasible"], "best MH"].isna().all()
+    assert (list(history.hypervolume["number"]), list(history.hypervolume["hypervolume"])) == \
+        hypervolume_history(study)
+
+
+def test_table_rows_are_marked_by_their_data():
+    """The highlighted rows are those whose `mark` column is true, whatever the cells hold."""
+    from html.parser import HTMLParser
+
+    from reports._html import table_html
+
+    class Rows(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.rows: list[tuple[str | None, list[str]]] = []
+            self.in_cell = False
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "tr":
+                self.rows.append((dict(attrs).get("class"), []))
+            elif tag == "td":
+                self.rows[-1][1].append("")
+                self.in_cell = True
+
+        def handle_endtag(self, tag):
+            self.in_cell = self.in_cell and tag != "td"
+
+        def handle_data(self, data):
+            if self.in_cell:
+                self.rows[-1][1][-1] += data
+
+    frame = pd.DataFrame({"name": ["<tr>x</tr>", "b", "c"], "chosen": [False, True, None],
+                          "value": [1.5, None, 2.0]})
+    parser = Rows()
+    parser.feed(table_html(frame, "t-x", mark="chosen", digits=2))
+    header, *rows = parser.rows
+    assert [cls for cls, _ in rows] == [None, "chosen", None]
+    assert [cells for _, cells in rows] == [["<tr>x</tr>", "False", "1.50"], ["b", "True", ""],
+                                            ["c", "", "2.00"]]
+    unmarked = Rows()
+    unmarked.feed(table_html(frame, "t-y"))
+    assert [cls for cls, _ in unmarked.rows] == [None] * 4
+
+
+def test_single_objective_rule_and_its_words():
+    """One objective: the best feasible value, whatever `selection.rule` says, and words to match."""
+    import optuna
+
+    from reports._data import summary_table
+    from reports._selection import choice_text, rule_text
+    from tests.tuning.conftest import TINY
+    from tuning import parse_study
+
+    spec = parse_study({**TINY, "objectives": [{"metric": "MWG", "direction": "minimize"}],
+                        "selection": {"rule": "knee"}}, source="single.yaml")
+    study = optuna.create_study(direction="minimize")
+    for value, constraint in ((2.0, 0.0), (1.0, 3.0), (3.0, -1.0), (2.0, -2.0)):
+        trial = study.ask()
+        trial.set_constraint("deaths", constraint)
+        study.tell(trial, value)
+    assert choose(study, spec.selection, confirmed=False).number == 0  # 1.0 is infeasible
+    words = "the feasible trial with the lowest MWG (a single objective)"
+    assert rule_text(spec) == words
+    assert choice_text(study, spec, None) == f"not confirmed (no confirmation race has run): {words}"
+    assert dict(summary_table(study, spec).itertuples(index=False))["selection"] == words
+    two = parse_study(TINY, source="two.yaml")
+    assert rule_text(two) == ("among feasible trials whose MH is within 0.05 of the highest feasible "
+                              "MH, the lowest MWG (rule mh-margin)")
