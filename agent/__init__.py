@@ -6,6 +6,7 @@ also the helpers the other packages share (the "did you mean" hint, the guarded 
 
 from agent._environment import (SUITE, Environment, make_environment, parse_name,
                                 prepare_environments)
+from agent._errors import ConfigError
 from agent._kernel import warm_up
 from agent._params import MAX_ITERATIONS, Params
 from agent._simulate import METRICS, REGIMES, Result, Series, simulate
@@ -13,6 +14,6 @@ from agent._suite import SUITE_COLUMNS, run_suite, suite_runs
 from agent._text import did_you_mean
 from agent._yaml import load_yaml_file
 
-__all__ = ["MAX_ITERATIONS", "METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "Environment",
-           "Params", "Result", "Series", "did_you_mean", "load_yaml_file", "make_environment",
+__all__ = ["MAX_ITERATIONS", "METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "ConfigError",
+           "Environment", "Params", "Result", "Series", "did_you_mean", "load_yaml_file", "make_environment",
            "parse_name", "prepare_environments", "run_suite", "simulate", "suite_runs", "warm_up"]

@@ -10,6 +10,7 @@ from typing import Any, ClassVar
 
 import yaml
 
+from agent._errors import ConfigError
 from agent._text import did_you_mean
 from agent._yaml import load_yaml_file
 
@@ -70,9 +71,18 @@ class Params:
     def preset(cls, name: str) -> Params:
         """The paper's sets: "initial", "paper-final" or "paper-final-literal" (λm 1.5, λh 2)."""
         if name not in _PRESET_VALUES:
-            raise ValueError(f"unknown preset {name!r}{did_you_mean(name, cls.PRESETS)}; "
+            raise ConfigError(f"unknown preset {name!r}{did_you_mean(name, cls.PRESETS)}; "
                              f"choose one of {', '.join(cls.PRESETS)}")
         return cls(**_PRESET_VALUES[name])
+
+    @classmethod
+    def load(cls, source: str | Path) -> Params:
+        """A preset by name, or the parameter file at `source` (a path, or a name ending .yaml)."""
+        if str(source) in cls.PRESETS:
+            return cls.preset(str(source))
+        if str(source).endswith((".yaml", ".yml")) or Path(source).exists():
+            return cls.from_yaml(source)
+        return cls.preset(str(source))  # raises, with a suggestion
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -85,7 +95,7 @@ class Params:
         A `provenance` mapping (written by `gw-tune export`) is accepted and ignored.
         """
         if not isinstance(data, dict):
-            raise ValueError(f"{source}: expected a mapping of parameter names to values, "
+            raise ConfigError(f"{source}: expected a mapping of parameter names to values, "
                              f"got {type(data).__name__}")
         values = dict(data)
         values.pop("provenance", None)
@@ -93,15 +103,15 @@ class Params:
         names = cls.field_names()
         for key in values:
             if key not in names:
-                raise ValueError(f"{source}: unknown parameter `{key}`"
+                raise ConfigError(f"{source}: unknown parameter `{key}`"
                                  f"{did_you_mean(str(key), names + ('base', 'provenance'))}")
         if base is not None:
             if not isinstance(base, str):
-                raise ValueError(f"{source}: `base` must be a preset name, got {base!r}")
+                raise ConfigError(f"{source}: `base` must be a preset name, got {base!r}")
             return dataclasses.replace(cls.preset(base), **values)
         missing = [n for n in names if n not in values]
         if missing:
-            raise ValueError(f"{source}: missing parameter(s) {', '.join(missing)} "
+            raise ConfigError(f"{source}: missing parameter(s) {', '.join(missing)} "
                              f"(give them, or `base: paper-final` to start from a preset)")
         return cls(**values)
 
@@ -114,7 +124,7 @@ class Params:
             return cls.from_mapping(data, source=str(path))
         except ValueError as exc:
             msg = str(exc)
-            raise ValueError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+            raise ConfigError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
 
     def to_dict(self) -> dict[str, int | float]:
         return dataclasses.asdict(self)
@@ -128,7 +138,7 @@ class Params:
         names = self.field_names()
         for key in changes:
             if key not in names:
-                raise ValueError(f"unknown parameter `{key}`{did_you_mean(key, names)}")
+                raise ConfigError(f"unknown parameter `{key}`{did_you_mean(key, names)}")
         return dataclasses.replace(self, **changes)
 
 
@@ -158,24 +168,24 @@ value of the model needs them (docs/model.md §8: the ranges end at 10 and 4.99)
 
 
 def _validate(p: Params) -> None:
-    """Raise ValueError naming the field, the rule and the value for the first broken rule."""
+    """Raise ConfigError naming the field, the rule and the value for the first broken rule."""
     for f in dataclasses.fields(p):
         value = getattr(p, f.name)
         if isinstance(value, bool):
-            raise ValueError(f"`{f.name}` must be a number, got {value!r}")
+            raise ConfigError(f"`{f.name}` must be a number, got {value!r}")
         if f.name in Params.INTEGER_FIELDS:
             if not isinstance(value, numbers.Integral):
-                raise ValueError(f"`{f.name}` must be an integer, got {value!r}")
+                raise ConfigError(f"`{f.name}` must be an integer, got {value!r}")
             object.__setattr__(p, f.name, int(value))  # numpy integers become plain ints
         else:
             if not isinstance(value, numbers.Real):
-                raise ValueError(f"`{f.name}` must be a number, got {value!r}")
+                raise ConfigError(f"`{f.name}` must be a number, got {value!r}")
             if not math.isfinite(value):
-                raise ValueError(f"`{f.name}` must be finite, got {value!r}")
+                raise ConfigError(f"`{f.name}` must be finite, got {value!r}")
             object.__setattr__(p, f.name, float(value))
     for name, limit in LIMITS.items():
         if abs(getattr(p, name)) > limit:
-            raise ValueError(f"`{name}` must be at most {limit:g} (a documented limit), "
+            raise ConfigError(f"`{name}` must be at most {limit:g} (a documented limit), "
                              f"got {getattr(p, name)!r}")
     rules = [
         ("iterations", p.iterations >= 1, "iterations >= 1"),
@@ -195,7 +205,7 @@ def _validate(p: Params) -> None:
     for name, ok, rule in rules:
         if not ok:
             shown = ", ".join(f"{n}={getattr(p, n)!r}" for n in _fields_in(rule))
-            raise ValueError(f"`{name}`: `{rule}` must hold, but got {shown}")
+            raise ConfigError(f"`{name}`: `{rule}` must hold, but got {shown}")
 
 
 def _fields_in(rule: str) -> list[str]:

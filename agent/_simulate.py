@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from agent._environment import Environment
+from agent._errors import ConfigError
 from agent._kernel import run_kernel, warm_up
 from agent._params import Params
 from agent._reference import run_reference
@@ -58,7 +59,7 @@ def simulate(env: Environment, params: Params, *, seed: int, iterations: int | N
     """
     T = params.iterations if iterations is None else iterations
     if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
-        raise ValueError(f"`iterations` must be an integer >= 1, got {T!r}")
+        raise ConfigError(f"`iterations` must be an integer >= 1, got {T!r}")
     rng = np.random.default_rng(seed)
     if not reference:
         warm_up()

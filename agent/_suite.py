@@ -8,6 +8,7 @@ from collections.abc import Iterator, Sequence
 import pandas as pd
 
 from agent._environment import SUITE, make_environment, prepare_environments
+from agent._errors import ConfigError
 from agent._params import Params
 from agent._simulate import METRICS, Result, simulate
 
@@ -23,7 +24,7 @@ def suite_runs(params: Params, *, iterations: int, draws: int, seed: int = 0,
     every call with the same seeds sees the same grids and agents (common random numbers).
     """
     if isinstance(draws, bool) or not isinstance(draws, numbers.Integral) or draws < 1:
-        raise ValueError(f"`draws` must be an integer >= 1, got {draws!r}")
+        raise ConfigError(f"`draws` must be an integer >= 1, got {draws!r}")
     for draw in range(first_draw, first_draw + draws):
         prepare_environments(envs, seed=seed, draws=[draw])  # a draw at a time: fits any cache
         for name in envs:

@@ -9,6 +9,8 @@ from typing import Any
 
 import yaml
 
+from agent._errors import ConfigError
+
 MAX_YAML_BYTES = 1 << 20
 """A study or parameter file larger than 1 MiB is refused before it is parsed."""
 MAX_YAML_DEPTH = 50
@@ -41,21 +43,21 @@ _Loader.add_implicit_resolver(
 
 
 def load_yaml_file(path: Path) -> Any:
-    """The YAML document in `path`; ValueError (naming the file and the rule) for anything else."""
+    """The YAML document in `path`; ConfigError (naming the file and the rule) for anything else."""
     try:
         size = path.stat().st_size
         if not path.is_file():  # a device or a pipe could be read forever
-            raise ValueError(f"{path}: not a regular file")
+            raise ConfigError(f"{path}: not a regular file")
         if size > MAX_YAML_BYTES:
-            raise ValueError(f"{path}: {size} bytes; a study or parameter file may hold at most "
+            raise ConfigError(f"{path}: {size} bytes; a study or parameter file may hold at most "
                              f"{MAX_YAML_BYTES} bytes")
         raw = path.read_bytes()[:MAX_YAML_BYTES + 1]
     except OSError as exc:
-        raise ValueError(f"{path}: cannot read ({exc.strerror})") from None
+        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise ValueError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     return load_yaml_text(text, source=str(path))
 
 
@@ -63,6 +65,6 @@ def load_yaml_text(text: str, *, source: str) -> Any:
     try:
         return yaml.load(text, Loader=_Loader)  # noqa: S506 — a SafeLoader subclass
     except yaml.YAMLError as exc:
-        raise ValueError(f"{source}: not valid YAML ({' '.join(str(exc).split())})") from None
+        raise ConfigError(f"{source}: not valid YAML ({' '.join(str(exc).split())})") from None
     except RecursionError:
-        raise ValueError(f"{source}: nested too deeply") from None
+        raise ConfigError(f"{source}: nested too deeply") from None

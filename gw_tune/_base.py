@@ -1,4 +1,9 @@
-"""What every gw-tune command shares: the registry, usage errors, logging, storage and output."""
+"""What every gw-tune command shares: the registry, logging, the stored-study storage and output.
+
+The commands check only what is theirs (an option missing, a port); the libraries validate the
+rest and raise `ConfigError` (exit 2) for bad input, other errors for what goes wrong at run time
+(exit 1); `cli.main` maps them, and turns `usage_error`s into the same ConfigError.
+"""
 
 from __future__ import annotations
 
@@ -6,20 +11,24 @@ import argparse
 import json
 import sys
 from collections.abc import Callable
-
-
-class UsageError(Exception):
-    """Bad arguments or configuration: exit code 2."""
-
+from typing import Any
 
 Command = Callable[[argparse.Namespace], int]
 COMMANDS: dict[str, Command] = {}
 
 
 def command(func: Command) -> Command:
-    """Register `cmd_NAME` as the subcommand NAME (`cmd_run` runs when no subcommand is given)."""
+    """Register `cmd_NAME` as the subcommand NAME (`cmd_run` also runs when none is given)."""
     COMMANDS[func.__name__.removeprefix("cmd_").replace("_", "-")] = func
     return func
+
+
+def usage_error(message: str) -> Exception:
+    """A usage error of the command itself: the libraries' ConfigError, so that it exits 2 like
+    theirs (imported here, on the error path, to keep `--help` fast)."""
+    from agent import ConfigError
+
+    return ConfigError(message)
 
 
 def log(args: argparse.Namespace, message: str) -> None:
@@ -28,43 +37,29 @@ def log(args: argparse.Namespace, message: str) -> None:
         print(message, file=sys.stderr, flush=True)
 
 
-def study_spec(args: argparse.Namespace):
-    """The study file that --study names, parsed (config errors are usage errors)."""
-    from tuning import load_study
-
-    try:
-        return load_study(args.study)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-
-
-def check_suite_size(envs, draws: int, seed: int) -> None:
-    """--draws, --envs and --seed within the limits a study file must keep (memory included)."""
-    from tuning import check_suite
-
-    check_suite(envs, draws, seed, lambda key, rule: UsageError(f"{key}: {rule}"), prefix="--")
-
-
-def read_storage(args: argparse.Namespace):
+def read_storage(args: argparse.Namespace) -> Any:
     """The storage of a command that only reads: it must exist already."""
     from tuning import open_storage
 
-    try:
-        return open_storage(args.storage, create=False)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    return open_storage(args.storage, create=False)
 
 
-def emit(args: argparse.Namespace, data, columns: tuple[str, ...] | None = None) -> None:
-    """Print `data` as --format asks: json, yaml, or a table (rows of dicts)."""
-    import pandas as pd
-    import yaml
-
+def emit(args: argparse.Namespace, data: Any, table: Callable[[], None]) -> None:
+    """Print `data` as --format asks: json, yaml, csv (rows of dicts), or `table()`'s own layout."""
     if args.format == "json":
-        print(json.dumps(data, indent=2, default=str))
+        print(json.dumps(data, indent=2, default=_plain))
     elif args.format == "yaml":
-        print(yaml.safe_dump(json.loads(json.dumps(data, default=str)), sort_keys=False), end="")
-    elif not data:
-        print("(no studies)")
+        import yaml
+
+        print(yaml.safe_dump(json.loads(json.dumps(data, default=_plain)), sort_keys=False), end="")
+    elif args.format == "csv":
+        import pandas as pd
+
+        print(pd.DataFrame(data).to_csv(index=False), end="")
     else:
-        print(pd.DataFrame(data, columns=list(columns) if columns else None).to_string(index=False))
+        table()
+
+
+def _plain(value: Any) -> Any:
+    """numpy scalars → Python scalars for JSON; anything else as text."""
+    return value.item() if hasattr(value, "item") else str(value)

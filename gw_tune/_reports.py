@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+from typing import Any
 
-from gw_tune._base import UsageError, check_suite_size, command, log, read_storage
+from gw_tune._base import command, emit, log, read_storage, usage_error
 
 
-def _stored(args: argparse.Namespace):
+def _stored(args: argparse.Namespace) -> tuple[Any, Any, Any]:
     """(study, its stored spec, the chosen trial) for report, validate and export."""
     from reports import choice_text, choose
     from tuning import load, stored_spec
@@ -43,27 +43,26 @@ def cmd_report(args: argparse.Namespace) -> int:
 @command
 def cmd_validate(args: argparse.Namespace) -> int:
     """Re-run the chosen set and the paper's sets on fresh draws the study never used."""
-    import pandas as pd
-
     from reports import validate
     from tuning import trial_params
 
-    if args.draws < 2:
-        raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
     study, spec, chosen = _stored(args)
-    check_suite_size(spec.suite.envs, args.draws, args.seed or 0)
     result = validate(spec, trial_params(chosen), draws=args.draws, seed=args.seed)
     log(args, f"study `{study.study_name}`, trial {chosen.number}: held-out draws "
         f"{result.draws[0]}-{result.draws[-1]} of seed {result.seed} (the search used draws 0-"
         f"{spec.suite.draws - 1}, the confirmation race draws from 100000)")
-    if args.format == "json":
-        print(json.dumps({"study": study.study_name, "trial": chosen.number, "seed": result.seed,
-                          "draws": list(result.draws),
-                          "per_draw": result.per_draw.to_dict(orient="records"),
-                          "differences": result.differences.to_dict(orient="records"),
-                          "death_rates": result.death_rates.to_dict(orient="records"),
-                          "sentence": result.sentence}, indent=2))
-        return 0
+    emit(args, {"study": study.study_name, "trial": chosen.number, "seed": result.seed,
+                "draws": list(result.draws),
+                "per_draw": result.per_draw.to_dict(orient="records"),
+                "differences": result.differences.to_dict(orient="records"),
+                "death_rates": result.death_rates.to_dict(orient="records"),
+                "sentence": result.sentence}, lambda: _validation_table(result))
+    return 0
+
+
+def _validation_table(result: Any) -> None:
+    import pandas as pd
+
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print(result.per_draw.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
         print("\nchosen − paper-final, paired over draws (two-sided t-test, 95 % CI):")
@@ -71,13 +70,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
         print("\ndeath rates (exact 95 % CI):")
         print(result.death_rates.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     print(f"\n{result.sentence}")
-    return 0
 
 
 @command
 def cmd_export(args: argparse.Namespace) -> int:
     """Write the chosen parameter set (with its provenance) as a YAML file."""
-    from reports import RefusedOutput, export_document, write_export
+    from reports import export_document, write_export
 
     study, _, chosen = _stored(args)
     text = export_document(study, chosen)
@@ -85,9 +83,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(text, end="")
         return 0
     try:
-        write_export(Path(args.output), text)
-    except RefusedOutput as exc:
-        raise UsageError(str(exc)) from None
+        write_export(Path(args.output), text)  # RefusedOutput: a ConfigError, exit 2
     except OSError as exc:
         raise RuntimeError(f"cannot write {args.output}: {exc.strerror or exc}") from None
     log(args, f"trial {chosen.number} of study `{study.study_name}` written to {args.output}")
@@ -102,14 +98,14 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     try:
         import optuna_dashboard
     except ImportError:
-        raise UsageError("`gw-tune dashboard` needs the `dashboard` extra (optuna-dashboard): "
-                         "pip install -e '.[dashboard]'") from None
+        raise usage_error("`gw-tune dashboard` needs the `dashboard` extra (optuna-dashboard): "
+                          "pip install -e '.[dashboard]'") from None
 
     from gw_tune._dashboard import read_only
     from tuning import load
 
     if not 0 < args.port < 65536:
-        raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
+        raise usage_error(f"--port must be between 1 and 65535, got {args.port}")
     storage = read_storage(args)
     study_id = load(storage, args.study)._study_id  # StudyNotFound: one line, exit 1
 

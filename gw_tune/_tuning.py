@@ -1,42 +1,27 @@
-"""The main job and the study listings: `gw-tune --study …`, `studies`, `show`."""
+"""The main job and the study listings: `gw-tune [run] --study …`, `confirm`, `studies`, `show`."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 import time
+from typing import Any
 
-from gw_tune._base import UsageError, command, emit, log, read_storage, study_spec
+from gw_tune._base import command, emit, log, read_storage, usage_error
 
 
 @command
 def cmd_run(args: argparse.Namespace) -> int:
     """Run a study until it holds --trials complete trials, then confirm its pick (the main job)."""
-    from tuning import ConfigError, Progress, build_sampler, describe, run_study
+    from tuning import NothingToConfirm, Progress, describe, load_study, run_study, trial_target
 
     if args.study is None:
-        raise UsageError("give a study: gw-tune --study final --trials 200 (or a COMMAND; see --help)")
-    if args.trials < 1 or args.workers < 1:
-        raise UsageError(f"--trials and --workers must be >= 1, got {args.trials} and {args.workers}")
-    spec = study_spec(args)
-    try:
-        build_sampler(spec.sampler, 0)
-    except ConfigError as exc:
-        raise UsageError(f"{spec.path}: {exc}") from None
-    try:
-        where = describe(args.storage)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    log(args, f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in {where}")
-    wanted = args.trials if spec.search else 1
-    if wanted < args.trials:
-        log(args, f"study `{spec.name}` searches nothing: one trial is all it needs")
-    progress = None if args.quiet else Progress(wanted)
+        raise usage_error("give a study: gw-tune --study final --trials 200 (or a COMMAND; see --help)")
+    spec = load_study(args.study)
+    progress = None if args.quiet else Progress(trial_target(spec, args.trials))
     try:
         result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=args.workers,
                            log=lambda m: log(args, m), progress=progress)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
         print("Error: interrupted; the study is stored: run the same command to continue",
               file=sys.stderr)
@@ -44,18 +29,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     if progress is not None and result.new_complete:
         progress(result.study, time.perf_counter() - result.elapsed,
                  result.complete - result.new_complete, force=True)
-    overhead = result.elapsed - result.objective_time / max(args.workers, 1)
+    overhead = result.elapsed - result.objective_time / args.workers
     log(args, f"{result.new_complete} new complete trials in {result.elapsed:.1f} s "
         f"(objective {result.objective_time:.1f} s of worker time; "
         f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")
     print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed; "
-          f"stored in {where}")
-    if result.complete < wanted:
-        raise RuntimeError(f"the study stopped at {result.complete} of {wanted} complete trials; "
-                           f"last failure: {result.last_failure}")
+          f"stored in {describe(args.storage)}")
+    if result.complete < result.target:
+        raise RuntimeError(f"the study stopped at {result.complete} of {result.target} complete "
+                           f"trials; last failure: {result.last_failure}")
     if not args.no_confirm:
-        from tuning import NothingToConfirm
-
         try:
             _confirm(args, spec, result.study, blocks=None)
         except NothingToConfirm as exc:  # the search itself is done: say so, and no pick
@@ -63,7 +46,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _confirm(args: argparse.Namespace, spec, study, *, blocks: int | None) -> None:
+def _confirm(args: argparse.Namespace, spec: Any, study: Any, *, blocks: int | None) -> None:
     """Run (or resume) the confirmation race and print its pick."""
     from tuning import run_race
 
@@ -82,25 +65,25 @@ def _confirm(args: argparse.Namespace, spec, study, *, blocks: int | None) -> No
 
 @command
 def cmd_confirm(args: argparse.Namespace) -> int:
-    """Run, resume or extend a study's confirmation race and store its pick."""
+    """Run, resume or extend a stored study's confirmation race and store its pick."""
     from tuning import load, stored_spec
 
-    if args.blocks is not None and args.blocks < 1:
-        raise UsageError(f"--blocks must be >= 1, got {args.blocks}")
     study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
-    spec = stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
-    _confirm(args, spec, study, blocks=args.blocks)
+    _confirm(args, stored_spec(study), study, blocks=args.blocks)
     return 0
 
 
 @command
 def cmd_studies(args: argparse.Namespace) -> int:
     """List the studies in a storage with their trial counts."""
+    import pandas as pd
+
     from tuning import list_studies
 
     rows = list_studies(read_storage(args))
-    emit(args, rows, columns=("study", "complete", "failed", "running", "waiting", "feasible",
-                               "fingerprint"))
+    columns = ["study", "complete", "failed", "running", "waiting", "feasible", "fingerprint"]
+    emit(args, rows, lambda: print(pd.DataFrame(rows, columns=columns).to_string(index=False)
+                                   if rows else "(no studies)"))
     return 0
 
 
@@ -109,15 +92,17 @@ def cmd_show(args: argparse.Namespace) -> int:
     """Summarise one stored study: fingerprint, provenance, counts and the feasible Pareto set."""
     from tuning import load, summary
 
-    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
-    info = summary(study)
-    if args.format != "table":
-        emit(args, info)
-        return 0
+    info = summary(load(read_storage(args), args.study))  # StudyNotFound: one line, exit 1
+    emit(args, info, lambda: _show_table(info))
+    return 0
+
+
+def _show_table(info: dict[str, Any]) -> None:
     prov = info["provenance"] or {}
     counts = ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v)
+    objectives = ", ".join(f"{m} ({d})" for m, d in zip(info["metrics"] or [], info["directions"]))
     print(f"study        {info['study']}\nfingerprint  {info['fingerprint']}\n"
-          f"objectives   {', '.join(f'{m} ({d})' for m, d in zip(info['metrics'] or [], info['directions']))}\n"
+          f"objectives   {objectives}\n"
           f"trials       {counts}\n"
           f"created      {prov.get('date')} on {prov.get('host')} by gw-tune {prov.get('gw_tune')} "
           f"(commit {prov.get('git_commit')}, Python {prov.get('python')})\n"
@@ -137,4 +122,3 @@ def cmd_show(args: argparse.Namespace) -> int:
                            if k in (info["metrics"] or []) and v is not None)
         tag = f" [{row['baseline']}]" if row["baseline"] else ""
         print(f"  trial {row['trial']}{tag}: {values}, deaths {row['deaths']:.0f}")
-    return 0

@@ -11,7 +11,7 @@ import yaml
 from optuna.trial import FrozenTrial
 
 from reports._files import write_text
-from tuning import metric_names, stored_fingerprint, stored_pick, trial_params
+from tuning import ConfigError, metric_names, stored_fingerprint, stored_pick, trial_params
 
 HEADER = "# gw-tune parameter set:"
 
@@ -43,7 +43,7 @@ def _confirmation(study: optuna.Study, trial: FrozenTrial) -> str:
             f"{'' if pick.confident else ', not confidently within the constraints'})")
 
 
-class RefusedOutput(ValueError):
+class RefusedOutput(ConfigError):
     """The export's target is something other than an earlier export: it is not replaced."""
 
 

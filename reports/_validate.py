@@ -15,7 +15,7 @@ import pandas as pd
 
 from agent import METRICS, Params, prepare_environments, run_suite
 from reports._data import PAPER_SETS, paper_set
-from tuning import HOLDOUT_FIRST_DRAW, StudySpec, paired, rate_interval
+from tuning import HOLDOUT_FIRST_DRAW, ConfigError, StudySpec, check_options, paired, rate_interval
 
 COLUMNS = (*METRICS, "deaths")
 DEFAULT_DRAWS = 20
@@ -42,8 +42,9 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
     """Run the chosen set and the paper's sets on `draws` held-out draws (numbered from 200,000
     of the study's suite seed, or of `seed`) and test chosen against paper-final."""
     if draws < 2:
-        raise ValueError(f"`draws` must be >= 2 for a confidence interval, got {draws}")
+        raise ConfigError(f"--draws must be >= 2 (a confidence interval needs two), got {draws}")
     seed = spec.suite.seed if seed is None else seed
+    check_options(spec.suite.envs, draws, seed)
     numbers = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + draws)
     prepare_environments(spec.suite.envs, seed=seed, draws=numbers)
     sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}

@@ -7,10 +7,11 @@ user attr and its accessors) and `_inspect` reads stored studies.
 
 from tuning._confirm import NothingToConfirm, Race, load_race, race_table, run_race
 from tuning._inspect import StudyNotFound, feasible, list_studies, load, metric_names, summary
-from tuning._limits import check_suite
+from tuning._limits import check_options
 from tuning._objective import aggregate, evaluate, make_objective
 from tuning._progress import Progress
-from tuning._run import RunSummary, StudyMismatch, build_sampler, prepare_study, run_study
+from tuning._run import (RunSummary, StudyMismatch, build_sampler, prepare_study, run_study,
+                         trial_target)
 from tuning._schema import (NotAGwTuneStudy, Pick, aggregates, baseline_name, baseline_trials,
                             fail_reason, runs_frame, stored_fingerprint, stored_pick, stored_spec,
                             trial_params, trial_with_params, wall_time)
@@ -22,10 +23,10 @@ from tuning._storage import DEFAULT_STORAGE, describe, open_storage
 __all__ = [
     # study files
     "CONFIRM_FIRST_DRAW", "HOLDOUT_FIRST_DRAW", "ConfigError", "SelectionSpec", "StudySpec",
-    "check_suite", "load_study", "parse_study",
+    "check_options", "load_study", "parse_study",
     # running
     "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "evaluate",
-    "make_objective", "prepare_study", "run_study",
+    "make_objective", "prepare_study", "run_study", "trial_target",
     # the confirmation race
     "NothingToConfirm", "Pick", "Race", "load_race", "race_table", "run_race",
     # storages and stored studies

@@ -25,7 +25,7 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import METRICS, prepare_environments, run_suite
 from tuning import _schema as schema
 from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
-from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfirmSpec, StudySpec
+from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfigError, ConfirmSpec, StudySpec
 from tuning._stats import Paired, holm, mean_bounds, over_limit_p, paired, rate_bounds
 
 
@@ -307,6 +307,8 @@ def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
              log: Callable[[str], None] = lambda _: None) -> tuple[Race, Pick]:
     """Start or continue the race of the study's current trials until it is decided or its budget
     (`blocks`, default `confirm.blocks`) is spent; store and return the pick."""
+    if blocks is not None and blocks < 1:
+        raise ConfigError(f"--blocks must be >= 1, got {blocks}")
     settings = spec.confirm if blocks is None else dataclasses.replace(spec.confirm, blocks=blocks)
     candidates, reference = select_candidates(study, spec)
     if not candidates:

@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from agent import parse_name
+from agent import ConfigError, parse_name
 
 NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,99}")
 """A study name: letters, digits and `._+-`, starting with a letter or digit, at most 100 long.
@@ -28,6 +28,12 @@ MEMORY_SHARE = 0.8
 """A suite whose environments would need more than this share of the memory available is refused."""
 
 Fail = Callable[[str, str], Exception]
+"""(key, rule) → the error to raise: a study file's names its file (`_spec`); options' the option."""
+
+
+def option_error(key: str, rule: str) -> ConfigError:
+    """The error for a command's option `key` (e.g. `--draws`)."""
+    return ConfigError(f"{key}: {rule}")
 
 
 def check_name(name: str, *, where: str = "study") -> str:
@@ -39,20 +45,31 @@ def check_name(name: str, *, where: str = "study") -> str:
     return name
 
 
+def check_options(envs: Iterable[str], draws: int, seed: int) -> None:
+    """A command's `--envs`, `--draws` and `--seed` within the limits a study file must keep."""
+    check_suite(envs, draws, seed, option_error, prefix="--")
+
+
 def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail, prefix: str = "suite.") -> None:
-    """Draws, environment sizes and seed within their limits, and memory for the environments."""
+    """Names, draws, environment sizes and seed within their limits, and memory for the
+    environments."""
     envs = list(envs)
-    if len(envs) > MAX_ENVS or len(set(envs)) != len(envs):
-        raise fail(f"{prefix}envs", f"must list at most {MAX_ENVS} environments, each once")
+    if not envs or len(envs) > MAX_ENVS or len(set(envs)) != len(envs):
+        raise fail(f"{prefix}envs", f"must list 1 to {MAX_ENVS} environments, each once")
+    sizes = []
     for env in envs:
-        side, magnitudes = parse_name(env)
+        try:
+            sizes.append(parse_name(env))
+        except ValueError as exc:
+            raise fail(f"{prefix}envs", str(exc)) from None
+    for env, (side, magnitudes) in zip(envs, sizes):
         if side > MAX_SIDE or magnitudes > MAX_MAGNITUDES:
             raise fail(f"{prefix}envs", f"{env}: at most ES{MAX_SIDE}M{MAX_MAGNITUDES} "
                        f"(side <= {MAX_SIDE}, magnitudes <= {MAX_MAGNITUDES})")
-    if draws > MAX_DRAWS:
-        raise fail(f"{prefix}draws", f"must be at most {MAX_DRAWS}, got {draws}")
-    if seed > MAX_SEED:
-        raise fail(f"{prefix}seed", f"must be at most {MAX_SEED}, got {seed}")
+    if not 1 <= draws <= MAX_DRAWS:
+        raise fail(f"{prefix}draws", f"must be between 1 and {MAX_DRAWS}, got {draws}")
+    if not 0 <= seed <= MAX_SEED:
+        raise fail(f"{prefix}seed", f"must be between 0 and {MAX_SEED}, got {seed}")
     need, have = suite_bytes(envs, draws), available_memory()
     if have is not None and need > MEMORY_SHARE * have:
         raise fail(f"{prefix}draws", f"{draws} draws of {len(envs)} environments need about "
@@ -87,8 +104,8 @@ def check_sampler_options(sampler: str, options: dict[str, Any], fail: Fail) -> 
     import optuna
 
     cls = {"tpe": optuna.samplers.TPESampler, "nsga2": optuna.samplers.NSGAIISampler,
-           "random": optuna.samplers.RandomSampler}.get(sampler)
-    if cls is None:  # gp: needs PyTorch to import its sampler; Optuna checks its arguments
+           "random": optuna.samplers.RandomSampler, "gp": optuna.samplers.GPSampler}.get(sampler)
+    if cls is None:
         return
     params = inspect.signature(cls).parameters
     for key, value in options.items():

@@ -24,7 +24,7 @@ from tuning import _schema as schema
 from tuning._objective import make_objective
 from tuning._provenance import provenance
 from tuning._spec import ConfigError, SamplerSpec, StudySpec
-from tuning._storage import open_storage, reap_dead_trials, worker_id
+from tuning._storage import describe, open_storage, reap_dead_trials, worker_id
 
 MAX_FAILURES = 25  # consecutive failed trials in one worker before it gives up
 
@@ -41,6 +41,8 @@ class RunSummary:
     elapsed: float
     objective_time: float
     """Sum of the objective's wall time over the trials completed in this run (all workers)."""
+    target: int = 0
+    """The COMPLETE trials the run aimed at (`trial_target`)."""
 
     @property
     def last_failure(self) -> str | None:
@@ -64,12 +66,27 @@ def build_sampler(spec: SamplerSpec, seed: int) -> optuna.samplers.BaseSampler:
         raise ConfigError(f"`sampler.options`: {exc}") from None
 
 
-def _require_torch() -> None:
+def _require_torch(where: str = "") -> None:
     try:
         import torch  # noqa: F401
     except ImportError:
-        raise ConfigError("`sampler.name`: gp needs PyTorch, which is not installed "
-                          "(pip install torch; or choose tpe or nsga2)") from None
+        raise ConfigError(f"{where}`sampler.name`: gp needs PyTorch, which is not installed "
+                          "(pip install -e '.[gp]'; or choose tpe or nsga2)") from None
+
+
+def trial_target(spec: StudySpec, trials: int) -> int:
+    """The COMPLETE trials a run asked for `trials` aims at: a study that searches nothing needs
+    one (every trial would be the same)."""
+    return trials if spec.search else min(trials, 1)
+
+
+def check_run(spec: StudySpec, trials: int, workers: int) -> None:
+    """Everything `run_study` can refuse before it touches a storage."""
+    if trials < 1 or workers < 1:
+        raise ConfigError(f"--trials and --workers must be >= 1, got {trials} and {workers}")
+    check_workers(workers)
+    if spec.sampler.name == "gp":  # its options were checked with the file; it needs PyTorch
+        _require_torch(f"{spec.path}: ")
 
 
 def session_seeds(spec: StudySpec, existing: int, workers: int, session: int = 0) -> list[int]:
@@ -114,7 +131,7 @@ def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optu
                             f"{[d.name.lower() for d in study.directions]}, the file {directions}")
     if not schema.baselines_enqueued(study.user_attrs):
         for name in spec.baselines:
-            params = Params.preset(name) if name in Params.PRESETS else Params.from_yaml(name)
+            params = Params.load(name)
             study.enqueue_trial(spec.optuna_values(params), user_attrs=schema.baseline_attrs(name),
                                 skip_if_exists=True)
         schema.mark_baselines_enqueued(study)
@@ -141,22 +158,27 @@ def count(study: optuna.Study, state: TrialState) -> int:
 def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers: int = 1,
               log: Callable[[str], None] = lambda _: None,
               progress: Callable[[optuna.Study, float, int], None] | None = None) -> RunSummary:
-    """Run `spec` until the study holds `trials` COMPLETE trials (across restarts and workers)."""
-    check_workers(workers)
+    """Run `spec` until the study holds `trials` COMPLETE trials (across restarts and workers);
+    `trial_target` says how many a study that searches nothing needs."""
+    check_run(spec, trials, workers)
+    where = describe(storage_url)
     storage = open_storage(storage_url)
+    log(f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in {where}")
+    target = trial_target(spec, trials)
+    if target < trials:
+        log(f"study `{spec.name}` searches nothing: one trial is all it needs")
+    trials = target
     study = prepare_study(spec, storage)
     reaped = reap_dead_trials(study)
     if reaped:
         log(f"trials {', '.join(map(str, reaped))} were left RUNNING by a dead worker: "
             f"marked FAIL and enqueued again")
-    if not spec.search:
-        trials = min(trials, 1)  # no search space: every trial would be the same
     start = time.perf_counter()
     done_before = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))}
     before = len(done_before)
     if before >= trials:
         log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): nothing to do")
-        return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
+        return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0, trials)
     existing = len(study.get_trials(deepcopy=False))
     session_key = schema.new_session_key(worker_id())
     # One shape from the first write: the workers and seeds are lists, filled in as they exist.
@@ -181,7 +203,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     reap_dead_trials(study)
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
-    return _summary(study, done_before, start)
+    return _summary(study, done_before, start, trials)
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -343,12 +365,12 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
         reap_dead_trials(study)  # a worker stopped mid-trial leaves nothing RUNNING
 
 
-def _summary(study: optuna.Study, done_before: set[int], start: float) -> RunSummary:
+def _summary(study: optuna.Study, done_before: set[int], start: float, target: int) -> RunSummary:
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     new = [t for t in done if t.number not in done_before]
     return RunSummary(study=study, complete=len(done), failed=count(study, TrialState.FAIL),
                       new_complete=len(new), elapsed=time.perf_counter() - start,
-                      objective_time=sum(schema.wall_time(t) or 0.0 for t in new))
+                      objective_time=sum(schema.wall_time(t) or 0.0 for t in new), target=target)
 
 
 def last_failure(study: optuna.Study) -> str | None:

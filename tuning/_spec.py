@@ -10,8 +10,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from agent import (MAX_ITERATIONS, METRICS, SUITE, Params, did_you_mean, load_yaml_file,
-                   parse_name)
+from agent import (MAX_ITERATIONS, METRICS, SUITE, ConfigError, Params, did_you_mean,
+                   load_yaml_file, parse_name)
 from tuning._limits import (MAX_DESCRIPTION, MAX_DRAWS, MAX_SEED, check_name, check_sampler_options,
                             check_suite)
 
@@ -43,10 +43,6 @@ HOLDOUT_FIRST_DRAW = 200_000
 confirmation race 100,000 onwards, the held-out test (`validate`, the report) 200,000 onwards."""
 MAX_CONFIRM_DRAWS = HOLDOUT_FIRST_DRAW - CONFIRM_FIRST_DRAW
 MAX_CANDIDATES = 200
-
-
-class ConfigError(ValueError):
-    """A study file breaks a rule: the message names the file, the key and the rule."""
 
 
 @dataclasses.dataclass(frozen=True)

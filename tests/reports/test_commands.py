@@ -151,3 +151,20 @@ def test_dashboard_without_its_extra_says_which_to_install(made, cli, monkeypatc
     code, out, err = cli("dashboard", "--study", made.name, "--storage", made.url)
     assert code == 2 and out == ""
     assert "needs the `dashboard` extra" in one_line_error(err) and "'.[dashboard]'" in err
+
+
+def test_size_rules_live_in_the_library(made, cli):
+    """validate's and confirm's limits are the library's (ConfigError); the commands exit 2."""
+    from reports import validate
+    from tuning import ConfigError, run_race
+
+    study = made.study()
+    spec = stored_spec(study)
+    with pytest.raises(ConfigError, match="--draws must be >= 2"):
+        validate(spec, Params.preset("paper-final"), draws=1)
+    with pytest.raises(ConfigError, match="--blocks must be >= 1"):
+        run_race(spec, study, blocks=0)
+    for args, message in ((["validate", "--draws", 1], "--draws must be >= 2"),
+                          (["confirm", "--blocks", 0], "--blocks must be >= 1")):
+        code, out, err = cli(*args, "--study", made.name, "--storage", made.url)
+        assert code == 2 and message in one_line_error(err) and out == ""

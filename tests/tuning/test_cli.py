@@ -186,3 +186,61 @@ def test_another_missing_database_driver_is_named(cli, monkeypatch):
     monkeypatch.setitem(sys.modules, "pymysql", None)
     code, _, err = cli("studies", "--storage", "mysql+pymysql://nobody@127.0.0.1/test")
     assert code == 2 and "driver is not installed" in one_line_error(err) and "pymysql" in err
+
+
+def test_run_is_also_a_subcommand(write_study, journal, cli):
+    path = write_study(name="sub")
+    code, out, err = cli("run", "--study", path, "--trials", 2, "--storage", journal, "-q")
+    assert code == 0 and "`sub`: 2 complete" in out, err
+    code, out, _ = cli("--trials", 3, "run", "--study", path, "--storage", journal, "-q")
+    assert code == 0 and "`sub`: 3 complete" in out  # the top-level option holds under `run`
+    code, out, _ = cli("--study", path, "--trials", 4, "--storage", journal, "-q", "--no-confirm")
+    assert code == 0 and "`sub`: 4 complete" in out and "pick:" not in out
+
+
+def test_a_study_that_searches_nothing_runs_one_trial(write_study, journal, cli):
+    path = write_study(search={}, baselines=[])
+    code, out, err = cli("--study", path, "--trials", 5, "--storage", journal, "--no-confirm")
+    assert code == 0 and "1 complete, 0 failed" in out, err
+    assert "searches nothing: one trial is all it needs" in err and "1/1 complete" in err
+
+
+def test_the_library_refuses_what_the_command_would(write_study, journal, tmp_path):
+    """Validation lives in the libraries and raises ConfigError; the CLI only maps it to exit 2."""
+    from agent import ConfigError, Params
+    from tuning import load_study, run_study
+
+    spec = load_study(str(write_study()))
+    for trials, workers in ((0, 1), (1, 0), (1, 10_000)):
+        with pytest.raises(ConfigError, match="--workers"):
+            run_study(spec, storage_url=journal, trials=trials, workers=workers)
+    with pytest.raises(ConfigError, match="unknown preset 'paper-finall'"):
+        Params.load("paper-finall")
+    assert not (tmp_path / "studies.journal").exists()  # refused before anything is stored
+
+
+@pytest.mark.parametrize("command", [["simulate", "--envs", "ES20M5"], ["studies"]])
+def test_json_and_yaml_print_the_same_data(command, write_study, journal, cli):
+    assert cli("--study", write_study(), "--trials", 1, "--storage", journal, "-q")[0] == 0
+    extra = ["--storage", journal] if command[0] == "studies" else []
+    outputs = {fmt: cli(*command, *extra, "--format", fmt, "-q")[1] for fmt in ("json", "yaml", "csv")}
+    def timeless(rows):  # MTI is a timing, different on every run
+        return [{k: v for k, v in row.items() if k != "MTI"} for row in rows]
+
+    rows = json.loads(outputs["json"])
+    assert rows and timeless(yaml.safe_load(outputs["yaml"])) == timeless(rows)
+    assert outputs["csv"].splitlines()[0].split(",") == list(rows[0])
+
+
+def test_help_tells_the_two_meanings_of_study_apart(capsys):
+    from gw_tune.cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["--help"])
+    top = " ".join(capsys.readouterr().out.split())
+    assert "--study NAME|FILE.yaml" in top and "a path to a YAML file" in top
+    assert "stored under" in top
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["report", "--help"])
+    sub = " ".join(capsys.readouterr().out.split())
+    assert "--study NAME" in sub and "a stored study's name" in sub and "(not a file)" in sub
