@@ -14,7 +14,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     """Run a study until it holds --trials complete trials, then confirm its pick (the main job)."""
     from tuning import ConfigError, build_sampler, describe, run_study
     from tuning._progress import Progress
-    from tuning._run import last_failure
+    from tuning._run import check_workers, last_failure
 
     if args.study is None:
         raise UsageError("give a study: gw-tune --study final --trials 200 (or a COMMAND; see --help)")
@@ -22,9 +22,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise UsageError(f"--trials and --workers must be >= 1, got {args.trials} and {args.workers}")
     spec = study_spec(args)
     try:
+        check_workers(args.workers)  # before anything is said about the study
         build_sampler(spec.sampler, 0)
     except ConfigError as exc:
-        raise UsageError(f"{spec.path}: {exc}") from None
+        raise UsageError(str(exc) if str(exc).startswith("--") else f"{spec.path}: {exc}") from None
     try:
         where = describe(args.storage)
     except ValueError as exc:

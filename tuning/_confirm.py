@@ -15,6 +15,8 @@ import dataclasses
 import hashlib
 import json
 import math
+import multiprocessing
+import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -22,8 +24,9 @@ import optuna
 import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import METRICS, prepare_environments, run_suite
+from agent import METRICS, Params, prepare_environments, run_suite
 from tuning._objective import ATTR_AGGREGATES, ATTR_BASELINE, runs_frame, trial_params
+from tuning._run import die_with_parent
 from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfirmSpec, StudySpec
 from tuning._stats import Paired, holm, mean_bounds, over_limit_p, paired, rate_bounds
 
@@ -377,14 +380,31 @@ def _run_block(spec: StudySpec, study: optuna.Study, race: Race, log: Callable[[
         f"draws {draws[0]}–{draws[-1]}")
     prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=draws)
     trials = study.get_trials(deepcopy=False)
-    runs = {}
-    for entry in race.alive:
-        frame = run_suite(trial_params(trials[entry.trial]), iterations=spec.suite.iterations,
-                          draws=race.settings.block, seed=spec.suite.seed, envs=spec.suite.envs,
-                          first_draw=first)
-        runs[str(entry.trial)] = frame.to_dict(orient="list")
+    jobs = [(spec, trial_params(trials[e.trial]), first, race.settings.block) for e in race.alive]
+    frames = _map(_block_runs, jobs)
+    runs = {str(e.trial): frame for e, frame in zip(race.alive, frames, strict=True)}
     study.set_user_attr(_key(race.id, f"block:{number}"), {"draws": [draws[0], draws[-1]],
                                                            "runs": runs})
+
+
+def _block_runs(job: tuple[StudySpec, Params, int, int]) -> dict[str, list]:
+    """One candidate's runs on one block's draws (the environments are already built)."""
+    spec, params, first, draws = job
+    frame = run_suite(params, iterations=spec.suite.iterations, draws=draws, seed=spec.suite.seed,
+                      envs=spec.suite.envs, first_draw=first)
+    return frame.to_dict(orient="list")
+
+
+def _map(func: Callable[[Any], Any], jobs: list[Any]) -> list[Any]:
+    """`func` over `jobs` on every core: forked processes share the built environments
+    copy-on-write; results come back in the jobs' order, so the race stays deterministic."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    if cores < 2 or len(jobs) < 2:
+        return [func(job) for job in jobs]
+    context = multiprocessing.get_context("fork")
+    with context.Pool(min(cores, len(jobs)), initializer=die_with_parent,
+                      initargs=(os.getpid(),)) as pool:
+        return pool.map(func, jobs, chunksize=1)
 
 
 def _log_block(race: Race, log: Callable[[str], None]) -> None:
