@@ -82,6 +82,9 @@ def pg_url():
     yield PG_URL
     for s in storage.get_all_studies():
         if s.study_name not in before:
-            optuna.delete_study(study_name=s.study_name, storage=storage)
+            try:
+                optuna.delete_study(study_name=s.study_name, storage=storage)
+            except KeyError:  # deleted meanwhile by another test process on the same database
+                pass
     storage.remove_session()
     storage.engine.dispose()
