@@ -23,7 +23,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     spec = study_spec(args)
     try:
         check_workers(args.workers)  # before anything is said about the study
-        build_sampler(spec.sampler, 0)
+        build_sampler(spec.sampler, 0, spec)
     except ConfigError as exc:
         raise UsageError(str(exc) if str(exc).startswith("--") else f"{spec.path}: {exc}") from None
     try:

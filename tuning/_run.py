@@ -23,6 +23,7 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import Params
 from agent._environment import prepare_environments
 from agent._kernel import warm_up
+from tuning._oat import oat_sampler, start_values
 from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL, make_objective
 from tuning._provenance import provenance
 from tuning._spec import ConfigError, SamplerSpec, StudySpec, parse_study
@@ -56,9 +57,15 @@ class RunSummary:
     """Sum of the objective's wall time over the trials completed in this run (all workers)."""
 
 
-def build_sampler(spec: SamplerSpec, seed: int) -> optuna.samplers.BaseSampler:
-    """TPE (multivariate by default), NSGA-II, GP or random, seeded `seed`."""
+def build_sampler(spec: SamplerSpec, seed: int,
+                  study: StudySpec | None = None) -> optuna.samplers.BaseSampler:
+    """TPE (multivariate by default), NSGA-II, GP, random or OAT (the paper's procedure, which
+    needs the `study`'s search space), seeded `seed`."""
     options = dict(spec.options)
+    if spec.name == "oat":
+        if study is None:
+            raise ConfigError("`sampler.name`: oat needs the study's search space")
+        return oat_sampler(study)  # seeded by the study, so a resumed study draws the same
     try:
         if spec.name == "tpe":
             return optuna.samplers.TPESampler(**{"multivariate": True, **options}, seed=seed)
@@ -176,6 +183,9 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
             f"marked FAIL and enqueued again")
     if not spec.search:
         trials = min(trials, 1)  # no search space: every trial would be the same
+    if spec.sampler.name == "oat":
+        for note in start_values(spec)[1]:
+            log(note)
     start = time.perf_counter()
     done_before = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))}
     before = len(done_before)
@@ -268,7 +278,7 @@ class _Failures:
 def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
               log: Callable[[str], None], stop: Any, progress: Callable[..., None] | None = None,
               start: float = 0.0, before: int = 0) -> None:
-    study.sampler = build_sampler(spec.sampler, seed)
+    study.sampler = build_sampler(spec.sampler, seed, spec)
     callbacks: list[Any] = [MaxTrialsCallback(trials, states=(TrialState.COMPLETE,)),
                             _Failures(MAX_FAILURES, log),
                             lambda s, _t: s.stop() if stop.is_set() else None]

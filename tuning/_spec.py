@@ -23,7 +23,7 @@ AGGREGATES: tuple[str, ...] = (*METRICS, "deaths", "death_rate")
 that died, or that number's share of the runs."""
 DEATH_AGGREGATES: tuple[str, ...] = ("deaths", "death_rate")
 """Constraints on these are judged as a death rate with a confidence bound (docs/studies.md)."""
-SAMPLERS: tuple[str, ...] = ("tpe", "nsga2", "gp", "random")
+SAMPLERS: tuple[str, ...] = ("tpe", "nsga2", "gp", "random", "oat")
 SELECTION_RULES: tuple[str, ...] = ("mh-margin", "knee")
 TUNABLE: tuple[str, ...] = tuple(n for n in Params.field_names() if n != "iterations")
 
@@ -34,6 +34,7 @@ KEYS: dict[str, tuple[str, ...]] = {
     "search.*": ("type", "low", "high", "log", "step", "choices", "above", "max"),
     "objectives[]": ("metric", "direction"),
     "sampler": ("name", "seed", "options"),
+    "sampler.options": ("order", "points", "tolerance"),  # for `oat`; others take Optuna's arguments
     "selection": ("rule", "margin"),
     "confirm": ("candidates", "block", "blocks", "confidence", "reference"),
 }
@@ -46,6 +47,7 @@ HOLDOUT_FIRST_DRAW = 200_000
 confirmation race 100,000 onwards, the held-out test (`validate`, the report) 200,000 onwards."""
 MAX_CONFIRM_DRAWS = HOLDOUT_FIRST_DRAW - CONFIRM_FIRST_DRAW
 MAX_CANDIDATES = 200
+MAX_OAT_POINTS = 1_000
 
 
 class ConfigError(ValueError):
@@ -245,7 +247,7 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
     spec = StudySpec(
         name=name, description=c.string(top, "description", default=""), suite=suite, fixed=fixed,
         search=search, objectives=objectives, constraints=constraints,
-        sampler=_parse_sampler(c, top.get("sampler", {})),
+        sampler=_parse_sampler(c, top.get("sampler", {}), search),
         baselines=baselines,
         selection=_parse_selection(c, top.get("selection", {}), objectives),
         confirm=_parse_confirm(c, top.get("confirm", {}), baselines), path=source)
@@ -471,7 +473,7 @@ def _parse_constraints(c: _Checker, data: Any) -> dict[str, float]:
     return out
 
 
-def _parse_sampler(c: _Checker, data: Any) -> SamplerSpec:
+def _parse_sampler(c: _Checker, data: Any, search: tuple[ParamSpec, ...]) -> SamplerSpec:
     m = c.mapping(data, "sampler")
     name = m.get("name", "tpe")
     if name not in SAMPLERS:
@@ -480,9 +482,36 @@ def _parse_sampler(c: _Checker, data: Any) -> SamplerSpec:
     options = m.get("options", {}) or {}
     if not isinstance(options, dict):
         raise c.fail("sampler.options", f"must be a mapping of sampler arguments, got {options!r}")
+    if name == "oat":
+        _check_oat_options(c, c.mapping(options, "sampler.options"), search)
     return SamplerSpec(name=name, seed=c.integer(m, "seed", 0, section="sampler", minimum=0,
                                                  maximum=MAX_SEED),
                        options=dict(options))
+
+
+def _check_oat_options(c: _Checker, options: dict[str, Any], search: tuple[ParamSpec, ...]) -> None:
+    """`order` names every searched parameter once (Optuna names), `points` >= 2, `tolerance` >= 0."""
+    c.integer(options, "points", 5, section="sampler.options", minimum=2, maximum=MAX_OAT_POINTS)
+    tolerance = c.number(options.get("tolerance", 0.0), "sampler.options.tolerance")
+    if tolerance < 0:
+        raise c.fail("sampler.options.tolerance", f"must be >= 0, got {tolerance!r}")
+    if "order" not in options:
+        return
+    order, names = options["order"], [p.optuna_name for p in search]
+    if not isinstance(order, list) or not all(isinstance(n, str) for n in order):
+        raise c.fail("sampler.options.order", f"must be a list of searched parameter names, got "
+                     f"{order!r}")
+    for n in order:
+        if n not in names:
+            hint = f" (did you mean `{n}_gap`?)" if f"{n}_gap" in names else did_you_mean(n, names)
+            raise c.fail("sampler.options.order", f"{n!r} is not a searched parameter{hint}; the "
+                         f"searched ones (Optuna names, a gap as NAME_gap): {', '.join(names)}")
+    repeated = sorted({n for n in order if order.count(n) > 1})
+    missing = [n for n in names if n not in order]
+    if repeated or missing:
+        what = (f"names {', '.join(repeated)} twice" if repeated
+                else f"leaves out {', '.join(missing)}")
+        raise c.fail("sampler.options.order", f"must name every searched parameter once, but it {what}")
 
 
 def _parse_baselines(c: _Checker, data: Any) -> tuple[str, ...]:

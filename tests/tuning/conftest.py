@@ -37,13 +37,20 @@ TINY = {
 
 
 @pytest.fixture
-def write_study(tmp_path: Path):
+def made_names() -> list[str]:
+    """The study names this test wrote (so a shared database loses only those)."""
+    return []
+
+
+@pytest.fixture
+def write_study(tmp_path: Path, made_names: list[str]):
     """write_study(**changes) → path of a YAML study file (TINY with top-level keys replaced)."""
 
     def write(name: str | None = None, **changes) -> Path:
         data = {**TINY, **changes, "name": name or f"tiny-{uuid.uuid4().hex[:8]}"}
         path = tmp_path / f"{data['name']}.yaml"
         path.write_text(yaml.safe_dump(data, sort_keys=False))
+        made_names.append(data["name"])
         return path
 
     return write
@@ -71,8 +78,9 @@ def _connect(url: str) -> tuple[optuna.storages.RDBStorage | None, str]:
 
 
 @pytest.fixture
-def pg_url():
-    """The PostgreSQL test database; studies made by the test are deleted afterwards."""
+def pg_url(made_names: list[str]):
+    """The PostgreSQL test database; the studies this test wrote (`write_study`) are deleted
+    afterwards, and only those: other people's tests share the database at the same time."""
     storage, problem = _connect(PG_URL)
     if storage is None:
         missing(f"a PostgreSQL server at {PG_URL} ({problem})",
@@ -81,7 +89,7 @@ def pg_url():
     before = {s.study_name for s in storage.get_all_studies()}
     yield PG_URL
     for s in storage.get_all_studies():
-        if s.study_name not in before:
+        if s.study_name in made_names and s.study_name not in before:
             try:
                 optuna.delete_study(study_name=s.study_name, storage=storage)
             except KeyError:  # deleted meanwhile by another test process on the same database
