@@ -31,6 +31,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
 from tuning._spec import ParamSpec, StudySpec
+from tuning._storage import ATTR_RETRY_OF
 
 PAPER_ORDER: tuple[str, ...] = ("fatigue", "h0", "tau_r", "tau_c", "attentional_limit",
                                 "stm_capacity", "beta_s", "ltm_capacity", "beta_l", "lambda_l",
@@ -211,8 +212,9 @@ class _Index:
         complete: dict[str, FrozenTrial] = {}
         taken: set[str] = set()
         failed: set[str] = set()
+        retried = {t.user_attrs[ATTR_RETRY_OF] for t in trials if ATTR_RETRY_OF in t.user_attrs}
         for t in trials:
-            if t.number == exclude:
+            if t.number == exclude or t.number in retried:  # a dead worker's: its retry counts
                 continue
             key = _key(_point(t))
             if t.state == TrialState.COMPLETE:
