@@ -193,10 +193,12 @@ def _key(params: dict[str, Any]) -> str:
 def _point(trial: FrozenTrial) -> dict[str, Any]:
     """The point a trial measures or will measure: its params, its fixed params while it
     waits, or the proposal it was tagged with while its params are being set."""
+    if trial.state == TrialState.COMPLETE:
+        return trial.params
     tag = trial.user_attrs.get(ATTR_OAT)
-    if trial.state != TrialState.COMPLETE and tag:
+    if tag:
         return {**tag["base"], tag["param"]: tag["value"]}
-    return trial.params or trial.system_attrs.get("fixed_params") or {}
+    return trial.system_attrs.get("fixed_params") or trial.params  # params: maybe still partial
 
 
 @dataclasses.dataclass

@@ -273,6 +273,29 @@ def test_final_space_runs_resumes_and_reports(tmp_path, cli):
     assert "oat (seed 0" in (report / "summary.csv").read_text()
 
 
+def test_running_trials_claim_their_points(write_study, journal):
+    """In one process, trials asked and not yet told: a running baseline (whose params are only
+    partly stored yet) and a running OAT trial both keep later proposals off their points."""
+    from tuning._objective import suggest
+    from tuning._oat import oat_sampler
+
+    spec = load_study(str(write_study(sampler=oat())))
+    run_study(spec, storage_url=journal, trials=1)  # trial 0: the paper-final baseline
+    study = load(open_storage(journal), spec.name)
+    study.sampler = oat_sampler(spec)
+    start, _ = start_values(spec)
+    baseline = study.ask()  # the initial baseline, i.e. the start point
+    assert study.trials[baseline.number].system_attrs["fixed_params"] == start
+    baseline.suggest_float("tau_c", 2.5, 4.0)  # one of its params stored, the others not yet
+    first = study.ask()
+    first_params = suggest(first, spec.search)
+    second = study.ask()
+    second_params = suggest(second, spec.search)
+    assert start != first_params != second_params != start
+    tags = [study.trials[n].user_attrs[ATTR_OAT] for n in (first.number, second.number)]
+    assert [t["step"] for t in tags] == [0, 0] and tags[0]["base"] == tags[1]["base"] == start
+
+
 def test_two_workers_on_postgresql_stay_one_at_a_time(write_study, pg_url, tmp_path):
     """Two processes share the study: every proposal is a one-parameter change of the incumbent
     it names, a COMPLETE earlier trial; both workers ran trials; nothing failed."""
