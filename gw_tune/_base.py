@@ -45,12 +45,15 @@ def check_suite_size(envs, draws: int, seed: int) -> None:
     check_suite(envs, draws, seed, lambda key, rule: UsageError(f"{key}: {rule}"), prefix="--")
 
 
-def read_storage(args: argparse.Namespace):
-    """The storage of a command that only reads: it must exist already."""
+_ARGS = object()
+
+
+def read_storage(args: argparse.Namespace, url: str | None | object = _ARGS):
+    """The storage of a command that only reads (--storage, or `url`): it must exist already."""
     from tuning import open_storage
 
     try:
-        return open_storage(args.storage, create=False)
+        return open_storage(args.storage if url is _ARGS else url, create=False)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

@@ -12,17 +12,23 @@ from gw_tune._base import UsageError, check_suite_size, command, log, read_stora
 def _stored(args: argparse.Namespace):
     """(study, its stored spec, the chosen trial) for report, validate and export."""
     from reports import choice_text, choose
-    from tuning import load
-    from tuning._run import stored_spec
 
-    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
-    try:
-        spec = stored_spec(study)
-    except ValueError as exc:
-        raise RuntimeError(str(exc)) from None
+    study, spec = _stored_study(args, args.study, args.storage)
     chosen = choose(study, spec.selection, args.trial)
     log(args, f"trial {chosen.number}: {choice_text(study, spec, args.trial)}")
     return study, spec, chosen
+
+
+def _stored_study(args: argparse.Namespace, name: str, url: str | None):
+    """(study, its stored spec) of study `name` in the storage at `url`."""
+    from tuning import load
+    from tuning._run import stored_spec
+
+    study = load(read_storage(args, url), name)  # StudyNotFound: one line, exit 1
+    try:
+        return study, stored_spec(study)
+    except ValueError as exc:
+        raise RuntimeError(str(exc)) from None
 
 
 @command
@@ -76,6 +82,55 @@ def cmd_validate(args: argparse.Namespace) -> int:
         print(result.death_rates.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     print(f"\n{result.sentence}")
     return 0
+
+
+@command
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Put stored studies side by side: each one's pick tested on held-out draws against paper-final."""
+    from reports._compare import Entry, compare, labels, write_comparison
+    from tuning import describe
+
+    if not args.study:
+        raise UsageError("give the studies to compare: --study A --study B (see --help)")
+    if args.draws < 2:
+        raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
+    urls = args.storage or [None]
+    if len(urls) == 1:
+        urls = urls * len(args.study)
+    if len(urls) != len(args.study):
+        raise UsageError(f"give one --storage for every study, or one for all: got {len(urls)} "
+                         f"for {len(args.study)} studies")
+    loaded = [_stored_study(args, name, url) for name, url in zip(args.study, urls)]
+    wheres = [describe(url) for url in urls]
+    entries = [Entry(label, study, spec, where) for label, (study, spec), where
+               in zip(labels(args.study, wheres), loaded, wheres)]
+    result = compare(entries, draws=args.draws, log=lambda m: log(args, m))
+    if args.format:
+        _print_table(result.table, args.format)
+        return 0
+    out = Path(args.out) if args.out else Path("runs") / "compare"
+    try:
+        write_comparison(result, out)
+    except OSError as exc:
+        raise RuntimeError(f"cannot write the comparison to {out}: {exc.strerror or exc}") from None
+    print((out / "index.html").resolve())
+    return 0
+
+
+def _print_table(table, fmt: str) -> None:
+    """A comparison table on stdout: csv, json records, or one column per study (table)."""
+    import pandas as pd
+
+    if fmt == "csv":
+        print(table.to_csv(index=False), end="")
+    elif fmt == "json":  # full precision; NaN as null
+        records = table.astype(object).where(table.notna(), None).to_dict(orient="records")
+        print(json.dumps(records, indent=2, default=lambda v: v.item()))
+    else:
+        with pd.option_context("display.width", 250, "display.max_columns", 50,
+                               "display.max_rows", 200, "display.max_colwidth", 60):
+            print(table.set_index(table.columns[0]).T.to_string(
+                float_format=lambda x: f"{x:.4f}"))
 
 
 @command

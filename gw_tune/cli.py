@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from gw_tune import __version__
 from gw_tune._base import COMMANDS as _COMMANDS
 from gw_tune._base import Command, UsageError
-from gw_tune._reports import cmd_dashboard, cmd_export, cmd_report, cmd_validate
+from gw_tune._reports import cmd_compare, cmd_dashboard, cmd_export, cmd_report, cmd_validate
 from gw_tune._simulate import cmd_simulate
 from gw_tune._tuning import cmd_confirm, cmd_run, cmd_show, cmd_studies  # noqa: F401 — registers `run`
 
@@ -96,6 +96,19 @@ def build_parser() -> argparse.ArgumentParser:
                         "draws are numbered from 200000 either way)")
     p.add_argument("--format", choices=("table", "json"), default="table",
                    help="output format (default: table)")
+    _add_common(p)
+
+    p = sub.add_parser("compare", help=cmd_compare.__doc__, description=cmd_compare.__doc__)
+    p.add_argument("--study", action="append", metavar="NAME",
+                   help="a stored study to compare (repeat: --study A --study B)")
+    p.add_argument("--storage", action="append", metavar="URL",
+                   help="where the studies are: once for all, or once per --study in the same "
+                        "order (journal path or RDB URL; default: runs/gw-tune.journal)")
+    p.add_argument("--draws", type=int, default=20, metavar="D",
+                   help="held-out draws of each study's suite (default: 20)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/compare)")
+    p.add_argument("--format", choices=("table", "csv", "json"),
+                   help="print the comparison table in this format instead of writing the directory")
     _add_common(p)
 
     p = _stored_study_parser(sub, "export", cmd_export)

@@ -184,3 +184,49 @@ def confirmation_figure(table: pd.DataFrame, names: list[str]) -> Figure:
     ax.set_title("From search to confirmation: how far each candidate's values moved")
     ax.grid(alpha=0.3)
     return fig
+
+
+def _study_colours(names: list[str]) -> dict[str, str]:
+    palette = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
+               "#17becf", "#7f7f7f", "#bcbd22"]
+    return {name: palette[i % len(palette)] for i, name in enumerate(names)}
+
+
+def comparison_history_figure(history: pd.DataFrame, directions: dict[str, str]) -> Figure:
+    """Per objective, every study's best feasible value so far against its complete trials."""
+    metrics = list(directions)
+    fig = Figure(figsize=(WIDTH, 3.0 * len(metrics)), layout="constrained")
+    axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
+    colours = _study_colours(list(dict.fromkeys(history["study"])))
+    for ax, metric in zip(axes, metrics):
+        for name, frame in history[history.metric == metric].groupby("study", sort=False):
+            ax.step(frame["complete"], frame["best"], where="post", color=colours[name], label=name)
+        arrow = "higher is better" if directions[metric] == "maximize" else "lower is better"
+        ax.set_ylabel(metric)
+        ax.set_title(f"Best feasible {metric} so far, on each study's search draws ({arrow})",
+                     fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("complete trials")
+    return fig
+
+
+def comparison_differences_figure(table: pd.DataFrame, metrics: list[str]) -> Figure:
+    """Per objective, each study's held-out difference to paper-final with its 95 % interval."""
+    fig = Figure(figsize=(WIDTH, 1.2 + 0.45 * len(table) * len(metrics)), layout="constrained")
+    axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+    colours = _study_colours(list(table["study"]))
+    y = np.arange(len(table))[::-1]
+    for ax, metric in zip(axes, metrics):
+        diff = table[f"{metric} diff"].to_numpy(dtype=float)
+        low = diff - table[f"{metric} 95% low"].to_numpy(dtype=float)
+        high = table[f"{metric} 95% high"].to_numpy(dtype=float) - diff
+        for i, name in enumerate(table["study"]):
+            ax.errorbar(diff[i], y[i], xerr=[[low[i]], [high[i]]], fmt="o", capsize=4,
+                        color=colours[name])
+        ax.axvline(0.0, color="#555555", linewidth=1, linestyle="--")
+        ax.set_yticks(y, list(table["study"]))
+        ax.set_xlabel(f"held-out {metric}: chosen − paper-final")
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("Held-out differences against paper-final (95 % paired t intervals)")
+    return fig
