@@ -14,9 +14,9 @@ import pytest
 import yaml
 
 from reports._validate import validate
-from tests.conftest import one_line_error
-from tests.reports.test_browser import browser, png_pixels_vary  # noqa: F401 — the fixture
-from tests.tuning.conftest import PG_URL, TINY
+from tests.conftest import missing, one_line_error
+from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
+from tests.tuning.conftest import PG_URL, TINY, _connect
 from tuning import load, open_storage, stored_pick, trial_params
 from tuning._run import stored_spec
 
@@ -42,10 +42,9 @@ def two(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("compare")
     journal = str(tmp / "a.journal")
     oat = make_study(tmp, main, journal, {"name": "oat", "seed": 0})
-    try:
-        pg = optuna.storages.RDBStorage(PG_URL)
-    except Exception as exc:  # noqa: BLE001
-        pytest.fail(f"PostgreSQL at {PG_URL} is required for this test: {exc}")
+    pg, problem = _connect(PG_URL)
+    if pg is None:
+        missing(f"a PostgreSQL server at {PG_URL} ({problem})", "see tests/tuning/conftest.py")
     tpe = make_study(tmp, main, PG_URL, {"name": "tpe", "seed": 1,
                                          "options": {"n_startup_trials": 4}})
     yield {"tmp": tmp, "journal": journal, "oat": oat, "tpe": tpe}
