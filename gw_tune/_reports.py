@@ -101,6 +101,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise UsageError(f"give one --storage for every study, or one for all: got {len(urls)} "
                          f"for {len(args.study)} studies")
     loaded = [_stored_study(args, name, url) for name, url in zip(args.study, urls)]
+    for _, spec in loaded:
+        check_suite_size(spec.suite.envs, args.draws, spec.suite.seed)
     wheres = [describe(url) for url in urls]
     entries = [Entry(label, study, spec, where) for label, (study, spec), where
                in zip(labels(args.study, wheres), loaded, wheres)]

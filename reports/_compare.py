@@ -19,6 +19,7 @@ from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from reports import _plots as plots
+from reports._files import OutputDir
 from reports._html import Section, page
 from reports._selection import choose
 from reports._validate import DEFAULT_DRAWS, Validation, validate
@@ -134,28 +135,17 @@ def history(study: optuna.Study) -> pd.DataFrame:
 
 def write_comparison(result: Comparison, out: Path) -> list[str]:
     """CSV tables, PNG figures and a static index.html in `out`; returns the files written."""
-    out.mkdir(parents=True, exist_ok=True)
-    files = []
-
-    def csv(frame: pd.DataFrame, name: str) -> None:
-        frame.to_csv(out / name, index=False)
-        files.append(name)
-
-    def png(fig, name: str) -> None:
-        fig.savefig(out / name, dpi=DPI)
-        files.append(name)
-
-    csv(result.table, "compare.csv")
-    csv(result.history, "history.csv")
+    files = OutputDir(out, DPI)
+    files.csv(result.table, "compare.csv")
+    files.csv(result.history, "history.csv")
     for n, (label, frame) in enumerate(result.differences.items(), start=1):
-        csv(frame.assign(study=label), f"held_out_{n}.csv")
-    png(plots.comparison_history_figure(result.history, result.directions), "history.png")
-    png(plots.comparison_differences_figure(result.table, list(result.directions)),
-        "held_out.png")
-    (out / "index.html").write_text(page("gw-tune compare: " + ", ".join(result.table["study"]),
-                                         _subtitle(result), _sections(result)))
-    files.append("index.html")
-    return files
+        files.csv(frame.assign(study=label), f"held_out_{n}.csv")
+    files.png(plots.comparison_history_figure(result.history, result.directions), "history.png")
+    files.png(plots.comparison_differences_figure(result.table, list(result.directions)),
+              "held_out.png")
+    files.text(page("gw-tune compare: " + ", ".join(result.table["study"]), _subtitle(result),
+                    _sections(result)), "index.html")
+    return files.files
 
 
 def _subtitle(result: Comparison) -> str:

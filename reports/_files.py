@@ -51,3 +51,24 @@ def spreadsheet_safe(frame: pd.DataFrame) -> pd.DataFrame:
         if out[column].dtype == object or pd.api.types.is_string_dtype(out[column]):
             out[column] = out[column].map(cell)
     return out
+
+
+class OutputDir:
+    """A directory of CSV tables, PNG figures and one page, each written as above; `files` lists
+    what was written, in order."""
+
+    def __init__(self, path: Path, dpi: int = 110) -> None:
+        self.path, self.dpi, self.files = path, dpi, []
+        path.mkdir(parents=True, exist_ok=True)
+
+    def csv(self, frame: pd.DataFrame, name: str) -> None:
+        write_with(self.path / name, lambda tmp: spreadsheet_safe(frame).to_csv(tmp, index=False))
+        self.files.append(name)
+
+    def png(self, fig, name: str) -> None:
+        write_with(self.path / name, lambda tmp: fig.savefig(tmp, dpi=self.dpi, format="png"))
+        self.files.append(name)
+
+    def text(self, text: str, name: str) -> None:
+        write_text(self.path / name, text)
+        self.files.append(name)
