@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from gw_tune._base import UsageError, check_suite_size, command, log, read_storage
@@ -90,8 +91,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from reports._compare import Entry, compare, labels, write_comparison
     from tuning import describe
 
+    if args.benchmark:
+        return _benchmark(args)
     if not args.study:
-        raise UsageError("give the studies to compare: --study A --study B (see --help)")
+        raise UsageError("give the studies to compare: --study A --study B, or --benchmark "
+                         "FILE.yaml (see --help)")
     if args.draws < 2:
         raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
     urls = args.storage or [None]
@@ -115,6 +119,51 @@ def cmd_compare(args: argparse.Namespace) -> int:
         write_comparison(result, out)
     except OSError as exc:
         raise RuntimeError(f"cannot write the comparison to {out}: {exc.strerror or exc}") from None
+    print((out / "index.html").resolve())
+    return 0
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    """`compare --benchmark FILE.yaml`: run or resume the tuner benchmark, then write or print it."""
+    import time
+
+    from reports._benchmark import analyse, load_benchmark, run_benchmark, write_benchmark
+    from tuning import ConfigError, describe
+
+    if args.study:
+        raise UsageError("--benchmark runs its own studies: give --study or --benchmark, not both")
+    if args.storage and len(args.storage) > 1:
+        raise UsageError("--benchmark keeps its studies in one storage: give --storage once")
+    url = args.storage[0] if args.storage else None
+    try:
+        bench = load_benchmark(args.benchmark)
+        where = describe(url)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    for sampler in bench.skipped:
+        log(args, f"{sampler} is left out: it needs PyTorch (pip install -e '.[gp]')")
+    log(args, f"benchmark `{bench.name}` ({args.benchmark}): {len(bench.studies())} studies in "
+        f"{where}")
+    start = time.perf_counter()
+    try:
+        found = run_benchmark(bench, url, log=lambda m: log(args, m))
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print("Error: interrupted; what finished is stored: run the same command to continue",
+              file=sys.stderr)
+        return 130
+    result = analyse(bench, found)
+    seconds = time.perf_counter() - start
+    log(args, f"benchmark `{bench.name}`: {seconds:.1f} s")
+    if args.format:
+        _print_table(result.table, args.format)
+        return 0
+    out = Path(args.out) if args.out else Path("runs") / bench.name
+    try:
+        write_benchmark(bench, result, out, seconds)
+    except OSError as exc:
+        raise RuntimeError(f"cannot write the benchmark to {out}: {exc.strerror or exc}") from None
     print((out / "index.html").resolve())
     return 0
 

@@ -101,12 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help=cmd_compare.__doc__, description=cmd_compare.__doc__)
     p.add_argument("--study", action="append", metavar="NAME",
                    help="a stored study to compare (repeat: --study A --study B)")
+    p.add_argument("--benchmark", metavar="FILE.yaml",
+                   help="run (or resume) a tuner benchmark instead, e.g. studies/benchmark.yaml")
     p.add_argument("--storage", action="append", metavar="URL",
                    help="where the studies are: once for all, or once per --study in the same "
                         "order (journal path or RDB URL; default: runs/gw-tune.journal)")
     p.add_argument("--draws", type=int, default=20, metavar="D",
-                   help="held-out draws of each study's suite (default: 20)")
-    p.add_argument("--out", metavar="DIR", help="output directory (default: runs/compare)")
+                   help="held-out draws of each study's suite (default: 20; a benchmark sets "
+                        "its own)")
+    p.add_argument("--out", metavar="DIR",
+                   help="output directory (default: runs/compare, or runs/BENCHMARK)")
     p.add_argument("--format", choices=("table", "csv", "json"),
                    help="print the comparison table in this format instead of writing the directory")
     _add_common(p)

@@ -230,3 +230,57 @@ def comparison_differences_figure(table: pd.DataFrame, metrics: list[str]) -> Fi
         ax.grid(alpha=0.3, axis="x")
     fig.suptitle("Held-out differences against paper-final (95 % paired t intervals)")
     return fig
+
+
+def benchmark_budget_figure(picks: pd.DataFrame, directions: dict[str, str],
+                            paper_final: dict[str, float]) -> Figure:
+    """Per objective: each sampler's held-out value of its pick against budget (median over
+    seeds, interquartile band), paper-final as a dashed line."""
+    metrics = list(directions)
+    fig = Figure(figsize=(WIDTH, 3.2 * len(metrics)), layout="constrained")
+    axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
+    colours = _study_colours(list(dict.fromkeys(picks["sampler"])))
+    budgets = sorted(set(zip(picks["budget runs"], picks["checkpoint"])))
+    for ax, metric in zip(axes, metrics):
+        column = f"held-out {metric}"
+        for sampler, frame in picks.groupby("sampler", sort=False):
+            stats = frame.groupby("budget runs")[column].quantile([0.25, 0.5, 0.75]).unstack()
+            ax.plot(stats.index, stats[0.5], marker="o", color=colours[sampler], label=sampler)
+            ax.fill_between(stats.index, stats[0.25], stats[0.75], color=colours[sampler],
+                            alpha=0.15)
+        if metric in paper_final:
+            ax.axhline(paper_final[metric], color="#333333", linestyle="--", linewidth=1,
+                       label="paper-final")
+        arrow = "higher is better" if directions[metric] == "maximize" else "lower is better"
+        ax.set_ylabel(f"held-out {metric}")
+        ax.set_title(f"Held-out {metric} of each sampler's confirmed pick ({arrow})", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[-1].set_xticks([b for b, _ in budgets], [f"{c} trials\n{b:,} runs" for b, c in budgets])
+    axes[-1].set_xlabel("budget: search trials, and simulator runs including the race's cap")
+    return fig
+
+
+def benchmark_gap_figure(picks: pd.DataFrame, directions: dict[str, str]) -> Figure:
+    """Per objective and sampler: search value minus held-out value of every pick (its optimism)."""
+    metrics = list(directions)
+    fig = Figure(figsize=(WIDTH, 3.0 * len(metrics)), layout="constrained")
+    axes = fig.subplots(len(metrics), 1, squeeze=False)[:, 0]
+    samplers = list(dict.fromkeys(picks["sampler"]))
+    colours = _study_colours(samplers)
+    for ax, metric in zip(axes, metrics):
+        for x, sampler in enumerate(samplers):
+            gaps = picks.loc[picks.sampler == sampler, f"{metric} gap"].to_numpy(dtype=float)
+            jitter = np.linspace(-0.15, 0.15, len(gaps)) if len(gaps) > 1 else np.zeros(1)
+            ax.scatter(x + jitter, gaps, s=18, color=colours[sampler], alpha=0.7)
+            if len(gaps):
+                ax.hlines(np.median(gaps), x - 0.3, x + 0.3, color="black", linewidth=2)
+        ax.axhline(0.0, color="#555555", linewidth=1, linestyle="--")
+        ax.set_xticks(range(len(samplers)), samplers)
+        better = "higher" if directions[metric] == "maximize" else "lower"
+        ax.set_ylabel(f"{metric}: search − held-out")
+        ax.set_title(f"{metric} on the search draws minus on the held-out draws (every pick; "
+                     f"{better} is better, so {'> 0' if better == 'higher' else '< 0'} is optimism)",
+                     fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+    return fig
