@@ -2,20 +2,28 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import multiprocessing
 import numbers
 import os
 import re
+import shutil
+import tempfile
 import threading
+import warnings
 from collections import OrderedDict
-from collections.abc import Iterable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from agent import _envstore
 from agent._params import ALPHA, SIGMA
-from agent._preferences import preference_values
+from agent._preferences import preference_layers
 from agent._text import did_you_mean
 
 SUITE: tuple[str, ...] = tuple(f"ES{n}M{m}" for n in (20, 100, 200) for m in (5, 20, 100))
@@ -24,13 +32,33 @@ SUITE: tuple[str, ...] = tuple(f"ES{n}M{m}" for n in (20, 100, 200) for m in (5,
 _NAME = re.compile(r"ES(\d+)M(\d+)")
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
+class _Grid:
+    """The `grid` field. The agent reads only p_k(G), so the on-disk cache and the worker processes
+    keep only that: an environment made without its grid rebuilds G from `env_seed` (the same
+    numbers, MODEL.md §1) the first time it is asked for."""
+
+    def __get__(self, env: Environment | None, owner: type | None = None) -> np.ndarray | None:
+        if env is None:
+            return None  # the field's default: rebuild on demand
+        grid = env.__dict__.get("grid")
+        if grid is None:
+            grid = build_grid(env.env_seed, env.side, env.magnitudes)[0]
+            grid.setflags(write=False)
+            env.__dict__["grid"] = grid
+        return grid
+
+    def __set__(self, env: Environment, grid: np.ndarray | None) -> None:
+        env.__dict__["grid"] = grid
+
+
+@dataclasses.dataclass(frozen=True, eq=False, kw_only=True, repr=False)
 class Environment:
     """One grid world. Arrays are read-only: environments are cached and shared."""
 
     name: str
-    grid: np.ndarray
-    """G, float64 of shape (N, N, m), each layer min-max scaled to exactly [-10, 10]."""
+    grid: np.ndarray = _Grid()  # type: ignore[assignment]
+    """G, float64 of shape (N, N, m), each layer min-max scaled to exactly [-10, 10] (built from
+    `env_seed` on first use if not given)."""
     pref_ids: np.ndarray
     """Preference id of each magnitude: 0 abs_sin, 1 abs_cos, 2 sin, 3 neg_sin."""
     satisfaction: np.ndarray
@@ -41,13 +69,16 @@ class Environment:
     agent_seed: int
     """The agent seed MODEL.md §1 pairs with this (seed, draw, N, m)."""
 
+    def __repr__(self) -> str:
+        return f"Environment({self.name!r}, seed={self.seed}, draw={self.draw})"
+
     @property
     def side(self) -> int:
-        return self.grid.shape[0]
+        return self.satisfaction.shape[0]
 
     @property
     def magnitudes(self) -> int:
-        return self.grid.shape[2]
+        return self.satisfaction.shape[2]
 
     @property
     def start(self) -> tuple[int, int]:
@@ -72,25 +103,42 @@ def derive_seeds(seed: int, draw: int, side: int, magnitudes: int) -> tuple[int,
 
 
 def build_grid(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray, np.ndarray]:
-    """The grid and preference ids of MODEL.md §1.2–1.4, RNG calls in the contract's order."""
+    """The grid (N, N, m) and preference ids of MODEL.md §1.2–1.4."""
+    layers, pref_ids = build_layers(env_seed, side, magnitudes)
+    return np.ascontiguousarray(layers.transpose(1, 2, 0)), pref_ids
+
+
+def build_layers(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray, np.ndarray]:
+    """G layer by layer, (m, N, N), and the preference ids; RNG calls in the contract's order.
+
+    Layer-major, each layer is contiguous: the filter, the scaling and the sines run faster on
+    it and compute the same numbers (tests/agent/test_environment.py holds them to the contract).
+    """
     rng = np.random.default_rng(env_seed)
     raw = rng.standard_normal((side, side, magnitudes))
     # Each layer filtered on its own: sigma 0 on the magnitude axis skips it, and gives the same
-    # numbers as a 2-D filter per layer, faster (tests/agent/test_environment.py checks that).
-    smooth = gaussian_filter(raw, sigma=(SIGMA, SIGMA, 0), mode="reflect")
-    lo, hi = smooth.min(axis=(0, 1)), smooth.max(axis=(0, 1))
-    grid = -ALPHA + 2 * ALPHA * (smooth - lo) / (hi - lo)  # MODEL.md's formula, left to right
-    # It gives exactly -ALPHA at the minimum, but 2α·d/d can round to α ± 1 ulp at the maximum:
-    # pin the maximum so that each layer reaches exactly ±ALPHA, as the contract also says.
-    grid[smooth == hi] = ALPHA
+    # numbers as a 2-D filter per layer, faster.
+    smooth = gaussian_filter(np.ascontiguousarray(raw.transpose(2, 0, 1)),
+                             sigma=(0, SIGMA, SIGMA), mode="reflect")
+    lo, hi = smooth.min(axis=(1, 2), keepdims=True), smooth.max(axis=(1, 2), keepdims=True)
+    top = smooth == hi
+    # MODEL.md's formula -α + 2α·(x − min)/(max − min), left to right, in place. It gives exactly
+    # -α at the minimum, but 2α·d/d can round to α ± 1 ulp at the maximum: pin the maximum so
+    # that each layer reaches exactly ±α, as the contract also says.
+    layers = np.subtract(smooth, lo, out=smooth)
+    np.multiply(2 * ALPHA, layers, out=layers)
+    np.divide(layers, hi - lo, out=layers)
+    np.add(-ALPHA, layers, out=layers)
+    layers[top] = ALPHA
     pref_ids = rng.integers(0, 4, size=magnitudes)
-    return grid, pref_ids
+    return layers, pref_ids
 
 
 def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
     """The environment `name` ("ES100M5", …) of draw `draw` of the suite seeded `seed`.
 
-    Cached: the same arguments return the same (read-only) object within a process.
+    Cached: the same arguments return the same (read-only) object within a process, and the
+    on-disk cache (`agent._envstore`) serves it to later processes.
     """
     parse_name(name)
     for label, value in (("seed", seed), ("draw", draw)):
@@ -101,46 +149,191 @@ def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
         if key in _CACHE:
             _CACHE.move_to_end(key)
             return _CACHE[key]
-    env = build_environment(*key)
-    with _LOCK:
-        env = _CACHE.setdefault(key, env)
-        while len(_CACHE) > CACHE_SIZE:
-            _CACHE.popitem(last=False)  # the least recently used
-    return env
+    directory = _envstore.cache_dir()
+    env = _load(key, directory) or _build_and_store(key, directory)
+    return _remember({key: env})[key]
 
 
-def build_environment(name: str, seed: int, draw: int) -> Environment:
-    """Build (uncached) the environment of MODEL.md §1 for (seed, draw, N, m)."""
+def build_environment(name: str, seed: int, draw: int, *, with_grid: bool = True) -> Environment:
+    """Build (uncached) the environment of MODEL.md §1 for (seed, draw, N, m).
+
+    with_grid=False leaves G out (it is rebuilt if asked for): what the cache and workers keep.
+    """
     side, magnitudes = parse_name(name)
     env_seed, agent_seed = derive_seeds(seed, draw, side, magnitudes)
-    grid, pref_ids = build_grid(env_seed, side, magnitudes)
-    satisfaction = np.ascontiguousarray(preference_values(grid, pref_ids))
+    layers, pref_ids = build_layers(env_seed, side, magnitudes)
+    satisfaction = np.ascontiguousarray(preference_layers(layers, pref_ids).transpose(1, 2, 0))
+    grid = np.ascontiguousarray(layers.transpose(1, 2, 0)) if with_grid else None
     for array in (grid, pref_ids, satisfaction):
-        array.setflags(write=False)
+        if array is not None:
+            array.setflags(write=False)
     return Environment(name=name, grid=grid, pref_ids=pref_ids, satisfaction=satisfaction,
                        seed=seed, draw=draw, env_seed=env_seed, agent_seed=agent_seed)
 
 
 CACHE_SIZE = 256
-"""Environments kept per process: about 28 draws of the suite (~100 MB each)."""
+"""Environments kept per process: about 28 draws of the suite (~50 MB of p_k(G) each)."""
 _CACHE: OrderedDict[tuple[str, int, int], Environment] = OrderedDict()
 _LOCK = threading.Lock()
 
 
 def clear_cache() -> None:
+    """Forget the environments of this process (the on-disk cache stays)."""
     with _LOCK:
         _CACHE.clear()
 
 
 def prepare_environments(names: Sequence[str], *, seed: int, draws: Iterable[int]) -> None:
-    """Build (into the cache) the environments of `names` × `draws` not built yet, on all cores.
+    """Load or build (into the cache) the environments of `names` × `draws` not in memory yet.
 
-    NumPy's generator, SciPy's filter and the sines release the GIL, so threads suffice; each
-    environment depends only on its own seeds, so the order of building changes nothing.
+    Files of the on-disk cache are verified on all cores (CRC-32 releases the GIL); the missing
+    environments are built in worker processes, one per core (on 2 cores, threads measured no
+    gain over one, processes 1.9×). Workers write files (to the cache, or with it off to shared
+    memory) that this process maps, so its forked workers share the pages; where a file cannot
+    be written the arrays come back pickled. Each environment depends only on its own seeds, so
+    the order of building changes nothing.
     """
     with _LOCK:
-        jobs = [(n, d) for d in draws for n in names if (n, seed, d) not in _CACHE]
-    if len(jobs) < 2:
+        jobs = list(dict.fromkeys((n, seed, d) for d in draws for n in names
+                                  if (n, seed, d) not in _CACHE))
+    if not jobs:
         return
-    with ThreadPoolExecutor(max_workers=min(len(jobs), os.cpu_count() or 1)) as pool:
-        list(pool.map(lambda job: make_environment(job[0], seed=seed, draw=job[1]), jobs))
+    directory = _envstore.cache_dir()
+    if directory is not None:
+        _envstore.remove_stale_temporaries(directory)
+    found = _map_threads(lambda key: _load(key, directory), jobs)
+    envs = {key: env for key, env in zip(jobs, found) if env is not None}
+    envs |= _build_missing([key for key in jobs if key not in envs], directory)
+    _remember({key: envs[key] for key in jobs})
+
+
+Key = tuple[str, int, int]
+"""(name, seed, draw) of one environment."""
+
+
+def _remember(envs: dict[Key, Environment]) -> dict[Key, Environment]:
+    """Put `envs` in the LRU cache; the cached object wins if another thread was first."""
+    with _LOCK:
+        kept = {key: _CACHE.setdefault(key, env) for key, env in envs.items()}
+        for key in kept:
+            _CACHE.move_to_end(key)
+        while len(_CACHE) > CACHE_SIZE:
+            _CACHE.popitem(last=False)  # the least recently used
+    return kept
+
+
+def _meta(key: Key) -> dict[str, Any]:
+    name, seed, draw = key
+    side, magnitudes = parse_name(name)
+    return _envstore.meta(name, seed, draw, side, magnitudes,
+                          *derive_seeds(seed, draw, side, magnitudes))
+
+
+def _load(key: Key, directory: Path | None, crc32: int | None = None) -> Environment | None:
+    """The environment from the on-disk cache, or None (off, missing, foreign or corrupted)."""
+    if directory is None:
+        return None
+    expected = _meta(key)
+    arrays = _envstore.load(directory, expected, verify=crc32 is None, crc32=crc32)
+    if arrays is None:
+        return None
+    satisfaction, pref_ids = arrays
+    return Environment(name=key[0], pref_ids=pref_ids, satisfaction=satisfaction, seed=key[1],
+                       draw=key[2], env_seed=expected["env_seed"],
+                       agent_seed=expected["agent_seed"])
+
+
+def _build_and_store(key: Key, directory: Path | None) -> Environment:
+    env = build_environment(*key, with_grid=False)
+    if directory is not None:
+        try:
+            _envstore.save(env, directory)
+        except OSError as exc:
+            _warn_unstored(directory, exc)
+    return env
+
+
+def _build_missing(jobs: list[Key], directory: Path | None) -> dict[Key, Environment]:
+    """Build `jobs` in worker processes (in this one if they are few or small, or if this process
+    is a daemon, which may not start processes)."""
+    workers = min(len(jobs), _cores())
+    if (workers < 2 or sum(_cells(key) for key in jobs) < PARALLEL_CELLS
+            or multiprocessing.current_process().daemon):
+        return {key: _build_and_store(key, directory) for key in jobs}
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    with _via(directory) as via, ProcessPoolExecutor(workers, mp_context=context) as pool:
+        futures = {key: pool.submit(_build_in_worker, key, via)
+                   for key in sorted(jobs, key=_cells, reverse=True)}  # largest first: balanced
+        return {key: _receive(key, futures[key].result(), via, directory) for key in jobs}
+
+
+@contextlib.contextmanager
+def _via(directory: Path | None) -> Iterator[Path]:
+    """Where workers put what they build: the cache, or with it off a temporary directory in
+    shared memory (/dev/shm), removed once mapped (the mappings keep the pages)."""
+    if directory is not None:
+        yield directory
+        return
+    shm = Path("/dev/shm")
+    tmp = Path(tempfile.mkdtemp(prefix="gw-tune-envs-",
+                                dir=shm if os.access(shm, os.W_OK) else None))
+    try:
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _build_in_worker(key: Key, via: Path) -> int | tuple[Environment, OSError]:
+    """In a worker: the CRC-32 of the file it wrote, or (the environment, why it could not)."""
+    env = build_environment(*key, with_grid=False)
+    try:
+        return _envstore.save(env, via)
+    except OSError as exc:
+        return env, exc
+
+
+def _receive(key: Key, result: int | tuple[Environment, OSError], via: Path,
+             directory: Path | None) -> Environment:
+    """The environment a worker built: mapped from the file it wrote, or sent back whole."""
+    if isinstance(result, int):
+        return _load(key, via, crc32=result) or _build_and_store(key, directory)
+    env, error = result
+    if directory is not None:
+        _warn_unstored(directory, error)
+    for array in (env.pref_ids, env.satisfaction):
+        array.setflags(write=False)  # unpickled arrays come back writeable
+    return env
+
+
+def _warn_unstored(directory: Path, error: OSError) -> None:
+    reason = error.strerror or str(error)
+    if reason not in _UNSTORED:
+        _UNSTORED.add(reason)
+        warnings.warn(f"environment cache {directory}: not written ({reason}); environments are "
+                      f"built in memory (set GW_TUNE_ENV_CACHE to a writable directory, or to off)",
+                      RuntimeWarning, stacklevel=2)
+
+
+def _cells(key: Key) -> int:
+    side, magnitudes = parse_name(key[0])
+    return side * side * magnitudes
+
+
+_UNSTORED: set[str] = set()
+PARALLEL_CELLS = 2_000_000
+"""Below this many grid cells in all, building in this process beats starting workers."""
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _map_threads(func: Callable[[Key], Any], jobs: list[Key]) -> list[Any]:
+    if len(jobs) < 2 or _cores() < 2:
+        return [func(key) for key in jobs]
+    with ThreadPoolExecutor(max_workers=min(len(jobs), _cores())) as pool:
+        return list(pool.map(func, jobs))

@@ -35,3 +35,12 @@ def preference_values(grid: np.ndarray, pref_ids: np.ndarray) -> np.ndarray:
     for k, pid in enumerate(pref_ids):
         out[..., k] = _BY_ID[int(pid)](grid[..., k])
     return out
+
+
+def preference_layers(layers: np.ndarray, pref_ids: np.ndarray) -> np.ndarray:
+    """p_k(layers[k]) for every magnitude k of a layer-major (m, N, N) grid: the numbers of
+    `preference_values`, faster, since each layer is contiguous."""
+    out = np.empty_like(layers, dtype=np.float64)
+    for k, pid in enumerate(pref_ids):
+        out[k] = _BY_ID[int(pid)](layers[k])
+    return out

@@ -1,26 +1,51 @@
-"""Speed of the compiled agent, against the targets of the agent issue.
+"""Speed of the compiled agent and of the environment build, against the issues' targets.
 
-    python benchmarks/agent_speed.py [--iterations 50000] [--repeat 5] [--json]
+    python benchmarks/agent_speed.py [--iterations 50000] [--repeat 5] [--builds 3] [--json]
 
 Figures (after warm-up, environments already built, best of --repeat):
 - agent-steps per second at m = 5 and m = 100 (paper-final with τd = 0, so the agent never dies);
 - the per-step cost ratio m = 100 : m = 5;
 - one suite pass (9 environments × 1 draw × 500 iterations, paper-final);
 - building the nine environments of one draw (a fresh draw each repeat, so nothing is cached);
-- the reference (plain Python) step rate, for comparison.
+- the reference (plain Python) step rate, for comparison;
+- preparing the final study's 180 environments (9 × 20 draws, as `gw-tune` does before its
+  workers fork), each run in a fresh process: cold (an empty on-disk cache), warm (the cache
+  those cold runs filled) and with the cache off; min / median / max of --builds runs, with the
+  process's CPU seconds (its build workers included) and peak memory.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
 
 from agent import SUITE, Params, make_environment, run_suite, simulate
 from agent._environment import build_environment
 
 TARGETS = {"steps_per_s_m5": 1_000_000, "steps_per_s_m100": 500_000, "cost_ratio_m100_m5": 3.0,
-           "suite_pass_ms": 30.0, "build_nine_s": 2.0}
+           "suite_pass_ms": 30.0, "build_nine_s": 2.0, "prepare_180_cold_s": 3.0,
+           "prepare_180_warm_s": 3.0}
+
+# One fresh process preparing the final study's environments; prints its figures as JSON.
+_PREPARE = """
+import json, resource, sys, time
+from agent._environment import prepare_environments
+from tuning import load_study
+suite = load_study("final").suite
+start, cpu = time.perf_counter(), time.process_time()
+prepare_environments(suite.envs, seed=suite.seed, draws=range(suite.draws))
+wall = time.perf_counter() - start
+own, kids = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
+cpu = time.process_time() - cpu + kids.ru_utime + kids.ru_stime
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "peak_rss_mb": own.ru_maxrss / 1024,
+                  "worker_peak_rss_mb": kids.ru_maxrss / 1024}))
+"""
 
 
 def best_of(repeat: int, func) -> float:
@@ -36,6 +61,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--iterations", type=int, default=50_000)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--builds", type=int, default=3,
+                        help="runs of each 180-environment figure (cold, warm, off)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
 
@@ -63,20 +90,60 @@ def main() -> None:
     seconds = best_of(2, lambda: simulate(env, immortal, seed=1, iterations=steps, reference=True))
     figures["reference_steps_per_s_m5"] = steps / seconds
 
+    prepared = prepare_figures(args.builds)
+    figures |= {f"prepare_180_{mode}_s": prepared[mode]["median_wall_s"] for mode in prepared}
+
     if args.json:
-        print(json.dumps({"figures": figures, "targets": TARGETS}, indent=2))
+        print(json.dumps({"figures": figures, "prepare_180": prepared, "targets": TARGETS},
+                         indent=2))
         return
     rows = [("agent-steps/s, m = 5", "steps_per_s_m5", ">=", "{:,.0f}"),
             ("agent-steps/s, m = 100", "steps_per_s_m100", ">=", "{:,.0f}"),
             ("per-step cost m=100 / m=5", "cost_ratio_m100_m5", "<=", "{:.2f}"),
             ("suite pass 9 x 1 x 500 (ms)", "suite_pass_ms", "<=", "{:.1f}"),
-            ("build nine environments (s)", "build_nine_s", "<=", "{:.2f}")]
+            ("build nine environments (s)", "build_nine_s", "<=", "{:.2f}"),
+            ("prepare 180, cold cache (s)", "prepare_180_cold_s", "<=", "{:.2f}"),
+            ("prepare 180, warm cache (s)", "prepare_180_warm_s", "<=", "{:.2f}")]
     for label, key, op, fmt in rows:
         value, target = figures[key], TARGETS[key]
         ok = value >= target if op == ">=" else value <= target
         print(f"{label:30s} {fmt.format(value):>12s}   target {op} {fmt.format(target):>10s}   "
               f"{'ok' if ok else 'MISSED'}")
     print(f"{'reference (Python) steps/s, m = 5':30s} {figures['reference_steps_per_s_m5']:>12,.0f}")
+    print("prepare the final study's 180 environments, fresh processes "
+          f"({args.builds} runs each; median is the figure above):")
+    for mode, row in prepared.items():
+        print(f"  {mode:5s} wall min/median/max {row['min_wall_s']:.2f} / "
+              f"{row['median_wall_s']:.2f}"
+              f" / {row['max_wall_s']:.2f} s, CPU {row['median_cpu_s']:.1f} s, peak memory "
+              f"{row['peak_rss_mb']:.0f} MB (largest build worker {row['worker_peak_rss_mb']:.0f} MB)")
+
+
+def prepare_figures(runs: int) -> dict[str, dict[str, float]]:
+    """Cold, warm and off runs of `_PREPARE`, interleaved so that load from other processes on the
+    machine spreads over all three; a cold run gets an empty cache directory, a warm one the
+    directory of the cold run before it."""
+    samples: dict[str, list[dict[str, float]]] = {"cold": [], "warm": [], "off": []}
+    for _ in range(runs):
+        with tempfile.TemporaryDirectory(prefix="gw-tune-bench-envs-") as cache:
+            for mode, value in (("cold", cache), ("warm", cache), ("off", "off")):
+                samples[mode].append(_prepare_once(value))
+    return {mode: _summary(rows) for mode, rows in samples.items()}
+
+
+def _prepare_once(cache: str) -> dict[str, float]:
+    env = os.environ | {"GW_TUNE_ENV_CACHE": cache}
+    done = subprocess.run([sys.executable, "-c", _PREPARE], env=env, check=True,
+                          capture_output=True, text=True)
+    return json.loads(done.stdout)
+
+
+def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
+    walls = [r["wall_s"] for r in rows]
+    return {"min_wall_s": min(walls), "median_wall_s": statistics.median(walls),
+            "max_wall_s": max(walls), "median_cpu_s": statistics.median(r["cpu_s"] for r in rows),
+            "peak_rss_mb": max(r["peak_rss_mb"] for r in rows),
+            "worker_peak_rss_mb": max(r["worker_peak_rss_mb"] for r in rows)}
 
 
 def _build_nine(draw: int) -> None:

@@ -10,9 +10,12 @@ over workers), the rest per trial (sampler + storage), and the speed-up of 2 wor
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from agent._environment import clear_cache
@@ -20,9 +23,9 @@ from tuning import load_study, run_study
 
 
 def measure(study: str, trials: int, workers: int, storage: str) -> dict[str, float]:
-    clear_cache()  # every run builds its environments, as a fresh process would
+    clear_cache()  # every run builds its environments, as a first run would:
     spec = load_study(study)
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, _environment_cache(Path(tmp) / "envs"):  # cold
         url = f"sqlite:///{Path(tmp) / 's.db'}" if storage == "sqlite" else str(Path(tmp) / "s.journal")
         built = []
         start = time.perf_counter()
@@ -34,6 +37,20 @@ def measure(study: str, trials: int, workers: int, storage: str) -> dict[str, fl
     return {"workers": workers, "storage": storage, "trials": result.new_complete, "wall_s": wall,
             "build_s": build, "objective_s": result.objective_time,
             "overhead_ms_per_trial": 1000 * (busy - result.objective_time) / result.new_complete}
+
+
+@contextlib.contextmanager
+def _environment_cache(path: Path) -> Iterator[None]:
+    """The on-disk environment cache at `path` (empty: nothing built before) while inside."""
+    previous = os.environ.get("GW_TUNE_ENV_CACHE")
+    os.environ["GW_TUNE_ENV_CACHE"] = str(path)
+    try:
+        yield
+    finally:
+        if previous is None:
+            del os.environ["GW_TUNE_ENV_CACHE"]
+        else:
+            os.environ["GW_TUNE_ENV_CACHE"] = previous
 
 
 def main() -> None:

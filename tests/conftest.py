@@ -1,6 +1,8 @@
-"""Shared test helpers: the gw-tune CLI run in-process."""
+"""Shared test helpers: the gw-tune CLI run in-process; the session's own environment cache."""
 
 from __future__ import annotations
+
+import os
 
 import pytest
 
@@ -24,3 +26,17 @@ def cli(capsys):
         return code, out, err
 
     return run
+
+
+@pytest.fixture(autouse=True, scope="session")
+def environment_cache(tmp_path_factory):
+    """One on-disk environment cache for the session (and the processes it starts), never the
+    working tree's runs/envs; the path, for tests that look inside it."""
+    path = tmp_path_factory.mktemp("env-cache")
+    previous = os.environ.get("GW_TUNE_ENV_CACHE")
+    os.environ["GW_TUNE_ENV_CACHE"] = str(path)
+    yield path
+    if previous is None:
+        os.environ.pop("GW_TUNE_ENV_CACHE", None)
+    else:
+        os.environ["GW_TUNE_ENV_CACHE"] = previous

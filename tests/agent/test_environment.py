@@ -97,8 +97,10 @@ def test_arrays_are_read_only(env):
 
 
 @pytest.mark.parametrize(("name", "seed", "draw"),
-                         [("ES20M5", 0, 0), ("ES20M20", 3, 2), ("ES100M20", 11, 1)],
-                         ids=["ES20M5-s0-d0", "ES20M20-s3-d2", "ES100M20-s11-d1"])
+                         [("ES20M5", 0, 0), ("ES20M20", 3, 2), ("ES100M20", 11, 1),
+                          ("ES200M100", 2020, 7)],
+                         ids=["ES20M5-s0-d0", "ES20M20-s3-d2", "ES100M20-s11-d1",
+                              "ES200M100-s2020-d7"])
 def test_grid_equals_an_independent_implementation_of_the_contract(name, seed, draw):
     env = make_environment(name, seed=seed, draw=draw)
     grid, pref_ids, env_seed, agent_seed = contract_grid(seed, draw, *parse_name(name))
@@ -174,7 +176,7 @@ def test_prepared_environments_equal_one_by_one_builds():
     from agent._environment import clear_cache, prepare_environments
 
     clear_cache()
-    prepare_environments(SUITE[:3], seed=12, draws=[0, 1])  # on several threads
+    prepare_environments(SUITE[:3], seed=12, draws=[0, 1])  # small: in this process
     for name in SUITE[:3]:
         for draw in (0, 1):
             fresh = build_environment(name, 12, draw)
