@@ -11,6 +11,7 @@ import re
 import shutil
 import tempfile
 import threading
+import time
 import warnings
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -271,17 +272,26 @@ def _build_missing(jobs: list[Key], directory: Path | None) -> dict[Key, Environ
 @contextlib.contextmanager
 def _via(directory: Path | None) -> Iterator[Path]:
     """Where workers put what they build: the cache, or with it off a temporary directory in
-    shared memory (/dev/shm), removed once mapped (the mappings keep the pages)."""
+    shared memory (/dev/shm), whose files are deleted once mapped (the mappings keep the pages).
+    Such directories left by a killed process are removed after `STALE_SECONDS`."""
     if directory is not None:
         yield directory
         return
     shm = Path("/dev/shm")
-    tmp = Path(tempfile.mkdtemp(prefix="gw-tune-envs-",
-                                dir=shm if os.access(shm, os.W_OK) else None))
+    parent = shm if os.access(shm, os.W_OK) else Path(tempfile.gettempdir())
+    cutoff = time.time() - _envstore.STALE_SECONDS
+    for stale in parent.glob(f"{_VIA_PREFIX}*"):
+        with contextlib.suppress(OSError):
+            if stale.stat().st_mtime < cutoff:
+                shutil.rmtree(stale)
+    tmp = Path(tempfile.mkdtemp(prefix=_VIA_PREFIX, dir=parent))
     try:
         yield tmp
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+_VIA_PREFIX = "gw-tune-envs-"
 
 
 def _build_in_worker(key: Key, via: Path) -> int | tuple[Environment, OSError]:
@@ -297,7 +307,10 @@ def _receive(key: Key, result: int | tuple[Environment, OSError], via: Path,
              directory: Path | None) -> Environment:
     """The environment a worker built: mapped from the file it wrote, or sent back whole."""
     if isinstance(result, int):
-        return _load(key, via, crc32=result) or _build_and_store(key, directory)
+        env = _load(key, via, crc32=result)
+        if directory is None:  # a temporary file: the mapping keeps its pages
+            _envstore.path_for(via, *key).unlink(missing_ok=True)
+        return env or _build_and_store(key, directory)
     env, error = result
     if directory is not None:
         _warn_unstored(directory, error)

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -275,6 +276,17 @@ def test_stale_temporaries_are_removed_and_fresh_ones_kept(cache):
     os.utime(stale, (old, old))
     prepare_environments(["ES20M5"], seed=SEED, draws=[0])
     assert not stale.exists() and fresh.exists()
+
+
+def test_shared_memory_left_by_a_killed_process_is_removed(cache, monkeypatch):
+    monkeypatch.setenv(_envstore.ENV_VAR, "off")
+    left = Path("/dev/shm") / f"{_environment._VIA_PREFIX}killed"
+    left.mkdir()
+    (left / f"s{SEED}-d0-ES200M100.env").write_bytes(b"a file never mapped")
+    old = time.time() - _envstore.STALE_SECONDS - 60
+    os.utime(left, (old, old))
+    prepare_environments(SUITE, seed=SEED, draws=[0])
+    assert not left.exists()
 
 
 def _prepare_in_daemon(queue) -> None:
