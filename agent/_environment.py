@@ -2,20 +2,15 @@
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import multiprocessing
 import numbers
 import os
 import re
-import shutil
-import tempfile
 import threading
-import time
 import warnings
 from collections import OrderedDict
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -150,9 +145,7 @@ def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
         if key in _CACHE:
             _CACHE.move_to_end(key)
             return _CACHE[key]
-    directory = _envstore.cache_dir()
-    env = _load(key, directory) or _build_and_store(key, directory)
-    return _remember({key: env})[key]
+    return _remember({key: _load_or_build(key, _envstore.cache_dir())})[key]
 
 
 def build_environment(name: str, seed: int, draw: int, *, with_grid: bool = True) -> Environment:
@@ -187,12 +180,9 @@ def clear_cache() -> None:
 def prepare_environments(names: Sequence[str], *, seed: int, draws: Iterable[int]) -> None:
     """Load or build (into the cache) the environments of `names` × `draws` not in memory yet.
 
-    Files of the on-disk cache are verified on all cores (CRC-32 releases the GIL); the missing
-    environments are built in worker processes, one per core (on 2 cores, threads measured no
-    gain over one, processes 1.9×). Workers write files (to the cache, or with it off to shared
-    memory) that this process maps, so its forked workers share the pages; where a file cannot
-    be written the arrays come back pickled. Each environment depends only on its own seeds, so
-    the order of building changes nothing.
+    On one thread per core, largest first: NumPy's generator and sines, SciPy's filter, file
+    writes and CRC-32 release the GIL (on 2 idle cores, 2 threads build 1.8× as fast as one).
+    Each environment depends only on its own seeds, so the order of building changes nothing.
     """
     with _LOCK:
         jobs = list(dict.fromkeys((n, seed, d) for d in draws for n in names
@@ -202,9 +192,9 @@ def prepare_environments(names: Sequence[str], *, seed: int, draws: Iterable[int
     directory = _envstore.cache_dir()
     if directory is not None:
         _envstore.remove_stale_temporaries(directory)
-    found = _map_threads(lambda key: _load(key, directory), jobs)
-    envs = {key: env for key, env in zip(jobs, found) if env is not None}
-    envs |= _build_missing([key for key in jobs if key not in envs], directory)
+    largest_first = sorted(jobs, key=_cells, reverse=True)
+    envs = dict(zip(largest_first, _map_threads(lambda key: _load_or_build(key, directory),
+                                                largest_first)))
     _remember({key: envs[key] for key in jobs})
 
 
@@ -223,100 +213,37 @@ def _remember(envs: dict[Key, Environment]) -> dict[Key, Environment]:
     return kept
 
 
-def _meta(key: Key) -> dict[str, Any]:
+def _load_or_build(key: Key, directory: Path | None) -> Environment:
+    """From the on-disk cache if it holds a valid file, else built (and stored, then mapped from
+    the file, so that its pages are the ones every process shares)."""
+    if directory is None:
+        return build_environment(*key, with_grid=False)
+    if (env := _load(key, directory)) is not None:
+        return env
+    env = build_environment(*key, with_grid=False)
+    try:
+        crc32 = _envstore.save(env, directory)
+    except OSError as exc:
+        _warn_unstored(directory, exc)
+        return env
+    return _load(key, directory, crc32) or env
+
+
+def _load(key: Key, directory: Path, crc32: int | None = None) -> Environment | None:
+    """The environment from the on-disk cache, or None (missing, foreign or corrupted).
+
+    With `crc32` (of a file this process just wrote) the header must carry it, and the data is
+    not read again."""
     name, seed, draw = key
     side, magnitudes = parse_name(name)
-    return _envstore.meta(name, seed, draw, side, magnitudes,
-                          *derive_seeds(seed, draw, side, magnitudes))
-
-
-def _load(key: Key, directory: Path | None, crc32: int | None = None) -> Environment | None:
-    """The environment from the on-disk cache, or None (off, missing, foreign or corrupted)."""
-    if directory is None:
-        return None
-    expected = _meta(key)
+    expected = _envstore.meta(name, seed, draw, side, magnitudes,
+                              *derive_seeds(seed, draw, side, magnitudes))
     arrays = _envstore.load(directory, expected, verify=crc32 is None, crc32=crc32)
     if arrays is None:
         return None
     satisfaction, pref_ids = arrays
-    return Environment(name=key[0], pref_ids=pref_ids, satisfaction=satisfaction, seed=key[1],
-                       draw=key[2], env_seed=expected["env_seed"],
-                       agent_seed=expected["agent_seed"])
-
-
-def _build_and_store(key: Key, directory: Path | None) -> Environment:
-    env = build_environment(*key, with_grid=False)
-    if directory is not None:
-        try:
-            _envstore.save(env, directory)
-        except OSError as exc:
-            _warn_unstored(directory, exc)
-    return env
-
-
-def _build_missing(jobs: list[Key], directory: Path | None) -> dict[Key, Environment]:
-    """Build `jobs` in worker processes (in this one if they are few or small, or if this process
-    is a daemon, which may not start processes)."""
-    workers = min(len(jobs), _cores())
-    if (workers < 2 or sum(_cells(key) for key in jobs) < PARALLEL_CELLS
-            or multiprocessing.current_process().daemon):
-        return {key: _build_and_store(key, directory) for key in jobs}
-    methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else None)
-    with _via(directory) as via, ProcessPoolExecutor(workers, mp_context=context) as pool:
-        futures = {key: pool.submit(_build_in_worker, key, via)
-                   for key in sorted(jobs, key=_cells, reverse=True)}  # largest first: balanced
-        return {key: _receive(key, futures[key].result(), via, directory) for key in jobs}
-
-
-@contextlib.contextmanager
-def _via(directory: Path | None) -> Iterator[Path]:
-    """Where workers put what they build: the cache, or with it off a temporary directory in
-    shared memory (/dev/shm), whose files are deleted once mapped (the mappings keep the pages).
-    Such directories left by a killed process are removed after `STALE_SECONDS`."""
-    if directory is not None:
-        yield directory
-        return
-    shm = Path("/dev/shm")
-    parent = shm if os.access(shm, os.W_OK) else Path(tempfile.gettempdir())
-    cutoff = time.time() - _envstore.STALE_SECONDS
-    for stale in parent.glob(f"{_VIA_PREFIX}*"):
-        with contextlib.suppress(OSError):
-            if stale.stat().st_mtime < cutoff:
-                shutil.rmtree(stale)
-    tmp = Path(tempfile.mkdtemp(prefix=_VIA_PREFIX, dir=parent))
-    try:
-        yield tmp
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-_VIA_PREFIX = "gw-tune-envs-"
-
-
-def _build_in_worker(key: Key, via: Path) -> int | tuple[Environment, OSError]:
-    """In a worker: the CRC-32 of the file it wrote, or (the environment, why it could not)."""
-    env = build_environment(*key, with_grid=False)
-    try:
-        return _envstore.save(env, via)
-    except OSError as exc:
-        return env, exc
-
-
-def _receive(key: Key, result: int | tuple[Environment, OSError], via: Path,
-             directory: Path | None) -> Environment:
-    """The environment a worker built: mapped from the file it wrote, or sent back whole."""
-    if isinstance(result, int):
-        env = _load(key, via, crc32=result)
-        if directory is None:  # a temporary file: the mapping keeps its pages
-            _envstore.path_for(via, *key).unlink(missing_ok=True)
-        return env or _build_and_store(key, directory)
-    env, error = result
-    if directory is not None:
-        _warn_unstored(directory, error)
-    for array in (env.pref_ids, env.satisfaction):
-        array.setflags(write=False)  # unpickled arrays come back writeable
-    return env
+    return Environment(name=name, pref_ids=pref_ids, satisfaction=satisfaction, seed=seed,
+                       draw=draw, env_seed=expected["env_seed"], agent_seed=expected["agent_seed"])
 
 
 def _warn_unstored(directory: Path, error: OSError) -> None:
@@ -334,8 +261,6 @@ def _cells(key: Key) -> int:
 
 
 _UNSTORED: set[str] = set()
-PARALLEL_CELLS = 2_000_000
-"""Below this many grid cells in all, building in this process beats starting workers."""
 
 
 def _cores() -> int:

@@ -1,4 +1,4 @@
-"""Building environments in worker processes and the on-disk cache: the same numbers as the plain
+"""Building environments on several threads and the on-disk cache: the same numbers as the plain
 build, whatever the files on disk hold and however many processes build at once."""
 
 from __future__ import annotations
@@ -7,13 +7,11 @@ import functools
 import hashlib
 import json
 import mmap
-import multiprocessing
 import os
 import subprocess
 import sys
 import textwrap
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,12 +74,6 @@ def cache(tmp_path, monkeypatch):
     clear_cache()
 
 
-def test_one_draw_is_enough_work_for_worker_processes():
-    """The tests below that prepare a whole draw exercise the worker processes."""
-    cells = sum(side * side * m for side, m in map(parse_name, SUITE))
-    assert cells >= _environment.PARALLEL_CELLS
-
-
 @pytest.mark.parametrize("mode", ["cache-on", "cache-off"])
 def test_parallel_build_equals_the_plain_build(cache, monkeypatch, mode):
     if mode == "cache-off":
@@ -90,7 +82,7 @@ def test_parallel_build_equals_the_plain_build(cache, monkeypatch, mode):
     for draw in (0, 1):
         for name in SUITE:
             env = make_environment(name, seed=SEED, draw=draw)
-            assert is_mapped(env.satisfaction)  # from the workers' files, not pickled
+            assert is_mapped(env.satisfaction) == (mode == "cache-on")  # the file just written
             assert_plain(env, name, draw=draw)
     assert cache.exists() == (mode == "cache-on")
 
@@ -142,12 +134,11 @@ def test_a_damaged_or_foreign_file_is_rebuilt(cache, damage):
         make_environment("ES100M20", seed=SEED, draw=draw)
     path = cache / f"s{SEED}-d0-ES100M20.env"
     damage(path)
+    damaged = path.stat().st_ino
     assert not valid(cache, "ES100M20")
     clear_cache()
-    env = make_environment("ES100M20", seed=SEED)
-    assert not is_mapped(env.satisfaction)  # built again, not read from the damaged file
-    assert_plain(env, "ES100M20")
-    assert valid(cache, "ES100M20")  # and written again
+    assert_plain(make_environment("ES100M20", seed=SEED), "ES100M20")
+    assert path.stat().st_ino != damaged and valid(cache, "ES100M20")  # built and written again
     clear_cache()
     assert is_mapped(make_environment("ES100M20", seed=SEED).satisfaction)
 
@@ -171,7 +162,7 @@ _PREPARE = textwrap.dedent("""
 
 
 def test_concurrent_builders_of_the_same_draws_leave_valid_files(cache):
-    """Three processes (each with its own two build workers) fill one empty cache at once."""
+    """Three processes (each building on two threads) fill one empty cache at once."""
     env = os.environ | {_envstore.ENV_VAR: str(cache)}
     procs = [subprocess.Popen([sys.executable, "-c", _PREPARE, str(SEED)], env=env,
                               stderr=subprocess.PIPE, text=True) for _ in range(3)]
@@ -191,7 +182,7 @@ def test_an_unwritable_cache_warns_once_and_builds_in_memory(tmp_path, monkeypat
     (tmp_path / "file").write_text("")
     monkeypatch.setenv(_envstore.ENV_VAR, str(tmp_path / "file" / "envs"))  # under a file
     with pytest.warns(RuntimeWarning, match=r"environment cache .*not written") as caught:
-        prepare_environments(SUITE, seed=SEED, draws=[0])  # in the workers
+        prepare_environments(SUITE, seed=SEED, draws=[0])  # on several threads
         make_environment("ES20M5", seed=SEED, draw=5)  # in this process
     assert len([w for w in caught if "not written" in str(w.message)]) == 1  # once
     for name in SUITE:
@@ -241,11 +232,9 @@ def test_a_write_cut_short_leaves_no_file(cache):
 def test_cache_off_writes_nothing(tmp_path, monkeypatch, cache):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv(_envstore.ENV_VAR, "off")
-    before = set(os.listdir("/dev/shm"))
     prepare_environments(SUITE, seed=SEED, draws=[0])
     make_environment("ES20M5", seed=SEED, draw=3)
     assert list(tmp_path.iterdir()) == []
-    assert set(os.listdir("/dev/shm")) <= before  # the workers' files are gone once mapped
     assert_plain(make_environment("ES200M100", seed=SEED), "ES200M100")
 
 
@@ -276,34 +265,6 @@ def test_stale_temporaries_are_removed_and_fresh_ones_kept(cache):
     os.utime(stale, (old, old))
     prepare_environments(["ES20M5"], seed=SEED, draws=[0])
     assert not stale.exists() and fresh.exists()
-
-
-def test_shared_memory_left_by_a_killed_process_is_removed(cache, monkeypatch):
-    monkeypatch.setenv(_envstore.ENV_VAR, "off")
-    left = Path("/dev/shm") / f"{_environment._VIA_PREFIX}killed"
-    left.mkdir()
-    (left / f"s{SEED}-d0-ES200M100.env").write_bytes(b"a file never mapped")
-    old = time.time() - _envstore.STALE_SECONDS - 60
-    os.utime(left, (old, old))
-    prepare_environments(SUITE, seed=SEED, draws=[0])
-    assert not left.exists()
-
-
-def _prepare_in_daemon(queue) -> None:
-    prepare_environments(SUITE, seed=SEED, draws=[0])
-    queue.put(all(np.array_equal(make_environment(n, seed=SEED).satisfaction,
-                                 build_environment(n, SEED, 0).satisfaction) for n in SUITE))
-
-
-def test_a_daemon_process_builds_in_itself(cache):
-    """Daemonic processes may not start workers: they build the draw themselves."""
-    context = multiprocessing.get_context("fork")
-    queue = context.Queue()
-    process = context.Process(target=_prepare_in_daemon, args=(queue,), daemon=True)
-    process.start()
-    assert queue.get(timeout=300) is True
-    process.join(timeout=60)
-    assert process.exitcode == 0
 
 
 def test_a_builder_replaces_a_file_and_never_rewrites_it_in_place(cache):
