@@ -29,8 +29,8 @@ _NAME = re.compile(r"ES(\d+)M(\d+)")
 
 
 class _Grid:
-    """The `grid` field. The agent reads only p_k(G), so the on-disk cache and the worker processes
-    keep only that: an environment made without its grid rebuilds G from `env_seed` (the same
+    """The `grid` field. The agent reads only p_k(G), so the caches keep only that (half the
+    memory and disk): an environment made without its grid rebuilds G from `env_seed` (the same
     numbers, MODEL.md §1) the first time it is asked for."""
 
     def __get__(self, env: Environment | None, owner: type | None = None) -> np.ndarray | None:
@@ -151,7 +151,7 @@ def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
 def build_environment(name: str, seed: int, draw: int, *, with_grid: bool = True) -> Environment:
     """Build (uncached) the environment of MODEL.md §1 for (seed, draw, N, m).
 
-    with_grid=False leaves G out (it is rebuilt if asked for): what the cache and workers keep.
+    with_grid=False leaves G out (it is rebuilt if asked for): what the caches keep.
     """
     side, magnitudes = parse_name(name)
     env_seed, agent_seed = derive_seeds(seed, draw, side, magnitudes)

@@ -11,7 +11,7 @@ Figures (after warm-up, environments already built, best of --repeat):
 - preparing the final study's 180 environments (9 × 20 draws, as `gw-tune` does before its
   workers fork), each run in a fresh process: cold (an empty on-disk cache), warm (the cache
   those cold runs filled) and with the cache off; min / median / max of --builds runs, with the
-  process's CPU seconds (its build workers included) and peak memory.
+  process's CPU seconds and peak RSS, and the CPU seconds other processes used meanwhile.
 """
 
 from __future__ import annotations
@@ -33,18 +33,27 @@ TARGETS = {"steps_per_s_m5": 1_000_000, "steps_per_s_m100": 500_000, "cost_ratio
            "prepare_180_warm_s": 3.0}
 
 # One fresh process preparing the final study's environments; prints its figures as JSON.
+# `others_cpu_s`: CPU seconds the rest of the machine used meanwhile (Linux), since a shared
+# machine's load moves the wall time (on 2 cores one busy neighbour takes half of it).
 _PREPARE = """
-import json, resource, sys, time
+import json, os, resource, time
 from agent._environment import prepare_environments
 from tuning import load_study
+
+def machine_cpu():
+    try:
+        with open("/proc/stat") as stat:
+            ticks = [int(t) for t in stat.readline().split()[1:]]
+    except OSError:
+        return float("nan")
+    return (sum(ticks) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")  # all but idle, iowait
+
 suite = load_study("final").suite
-start, cpu = time.perf_counter(), time.process_time()
+start, cpu, machine = time.perf_counter(), time.process_time(), machine_cpu()
 prepare_environments(suite.envs, seed=suite.seed, draws=range(suite.draws))
-wall = time.perf_counter() - start
-own, kids = (resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN))
-cpu = time.process_time() - cpu + kids.ru_utime + kids.ru_stime
-print(json.dumps({"wall_s": wall, "cpu_s": cpu, "peak_rss_mb": own.ru_maxrss / 1024,
-                  "worker_peak_rss_mb": kids.ru_maxrss / 1024}))
+wall, cpu, machine = time.perf_counter() - start, time.process_time() - cpu, machine_cpu() - machine
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "others_cpu_s": max(0.0, machine - cpu),
+                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
@@ -114,9 +123,9 @@ def main() -> None:
           f"({args.builds} runs each; median is the figure above):")
     for mode, row in prepared.items():
         print(f"  {mode:5s} wall min/median/max {row['min_wall_s']:.2f} / "
-              f"{row['median_wall_s']:.2f}"
-              f" / {row['max_wall_s']:.2f} s, CPU {row['median_cpu_s']:.1f} s, peak memory "
-              f"{row['peak_rss_mb']:.0f} MB (largest build worker {row['worker_peak_rss_mb']:.0f} MB)")
+              f"{row['median_wall_s']:.2f} / {row['max_wall_s']:.2f} s, CPU {row['median_cpu_s']:.1f}"
+              f" s, peak RSS {row['peak_rss_mb']:.0f} MB; other processes meanwhile "
+              f"{row['median_others_cpu_s']:.1f} CPU-s")
 
 
 def prepare_figures(runs: int) -> dict[str, dict[str, float]]:
@@ -142,14 +151,5 @@ def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
     walls = [r["wall_s"] for r in rows]
     return {"min_wall_s": min(walls), "median_wall_s": statistics.median(walls),
             "max_wall_s": max(walls), "median_cpu_s": statistics.median(r["cpu_s"] for r in rows),
-            "peak_rss_mb": max(r["peak_rss_mb"] for r in rows),
-            "worker_peak_rss_mb": max(r["worker_peak_rss_mb"] for r in rows)}
-
-
-def _build_nine(draw: int) -> None:
-    for name in SUITE:
-        build_environment(name, seed=99, draw=draw)
-
-
-if __name__ == "__main__":
-    main()
+            "median_others_cpu_s": statistics.median(r["others_cpu_s"] for r in rows),
+            "peak_rss_mb": max(r["peak_rss_mb"] for r in rows), "runs": rows}
