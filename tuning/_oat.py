@@ -36,7 +36,7 @@ from tuning._storage import ATTR_RETRY_OF
 PAPER_ORDER: tuple[str, ...] = ("fatigue", "h0", "tau_r", "tau_c", "attentional_limit",
                                 "stm_capacity", "beta_s", "ltm_capacity", "beta_l", "lambda_l",
                                 "lambda_m", "lambda_h")
-"""The order of the paper's parameter-tuning section (MODEL.md §6); η was never tuned."""
+"""The order of the paper's parameter-tuning section (docs/model.md §6); η was never tuned."""
 START_PRESET = "initial"
 DEFAULT_POINTS = 5
 DEFAULT_TOLERANCE = 0.02
