@@ -7,7 +7,8 @@ from agent._environment import SUITE, Environment, make_environment, prepare_env
 from agent._params import Params
 from agent._simulate import METRICS, REGIMES, Result, Series, simulate
 from agent._suite import SUITE_COLUMNS, run_suite, suite_runs
+from agent._variants import ABLATIONS, VARIANTS, variant_flags
 
-__all__ = ["METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "Environment", "Params", "Result",
-           "Series", "make_environment", "prepare_environments", "run_suite", "simulate",
-           "suite_runs"]
+__all__ = ["ABLATIONS", "METRICS", "REGIMES", "SUITE", "SUITE_COLUMNS", "VARIANTS", "Environment",
+           "Params", "Result", "Series", "make_environment", "prepare_environments", "run_suite",
+           "simulate", "suite_runs", "variant_flags"]

@@ -2,7 +2,9 @@
 
 Same numbered steps, helpers of the same names (inlined by numba), the same random stream and the
 same order of floating-point additions; only the data structures differ (fixed arrays instead of
-lists), so both loops return identical `Trace`s for a seed.
+lists; a selected tuple's weight is held aside while §4.2 draws the others), so both loops return
+identical `Trace`s for a seed.
+A variant (docs/model.md §10) is the integer `KernelParams.variant`, read once per run.
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ from numba import njit
 from agent._params import (ATTENTION_FLOOR, H_MAX, KAPPA, MODULE_FLOOR, RATE_SD, REWARD_CENTRE,
                            Params)
 from agent._reference import ATT, CRITICAL, GOOD, LANES, LTM, MODULE_ORDERS, RISK, STM, Trace
+from agent._variants import (NO_ATTENTION_LEARNING, NO_BOTTLENECK, NO_FEELING, NO_LTM, NO_STM,
+                             NO_WORKSPACE_LEARNING)
 
 _DR = np.array([-1, 1, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, -1, 1], dtype=np.int64)
 _ORDERS = np.array(MODULE_ORDERS, dtype=np.int64)
-_NO_SKIP = np.zeros(1, dtype=np.int64)
 
 
 class KernelParams(NamedTuple):
@@ -39,12 +42,14 @@ class KernelParams(NamedTuple):
     lambda_m: float
     lambda_h: float
     eta: float
+    variant: int
+    """The mechanisms switched off: a mask of `agent._variants` flags, 0 for the full model."""
 
     @classmethod
-    def of(cls, p: Params) -> KernelParams:
+    def of(cls, p: Params, variant: int = 0) -> KernelParams:
         """The record of `p`; fixed Python types, so every call hits the same compiled signature."""
         return cls(*(int(getattr(p, name)) if name in Params.INTEGER_FIELDS else
-                     float(getattr(p, name)) for name in cls._fields))
+                     float(getattr(p, name)) for name in cls._fields[:-1]), int(variant))
 
 
 class Memory(NamedTuple):
@@ -60,10 +65,10 @@ class Memory(NamedTuple):
 
 
 def run_kernel(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
-               rng: np.random.Generator, iterations: int) -> Trace:
+               rng: np.random.Generator, iterations: int, variant: int = 0) -> Trace:
     """`run_reference`, compiled: the same arguments, the same `Trace`."""
     row, col = start
-    return _step_loop(satisfaction, row, col, KernelParams.of(p), rng, iterations)
+    return _step_loop(satisfaction, row, col, KernelParams.of(p, variant), rng, iterations)
 
 
 _warm = False
@@ -90,13 +95,18 @@ def _step_loop(sat, row, col, p, rng, iterations):
     """One agent for up to `iterations` steps; the series cut to NI (see `run_reference`)."""
     side, m = sat.shape[0], sat.shape[2]
     K = 4 * m
-    limit = p.attentional_limit
+    limit = K if p.variant & NO_BOTTLENECK else p.attentional_limit  # §10.6
+    feel = not p.variant & NO_FEELING
+    store_stm, store_ltm = not p.variant & NO_STM, not p.variant & NO_LTM
+    learn_attention = not p.variant & NO_ATTENTION_LEARNING
+    learn_modules = not p.variant & NO_WORKSPACE_LEARNING
     w = np.full(K, 1.0 / K)
     W = np.full(3, 1.0 / 3)
     h = p.h0
     stm, ltm = new_memory(p.stm_capacity), new_memory(p.ltm_capacity)
     valid = np.zeros(4, dtype=np.bool_)
     selected = np.zeros(limit, dtype=np.int64)
+    held = np.zeros(limit)  # §4.2: the weights of the tuples selected so far
     a, s, l, g = np.zeros(limit), np.zeros(limit), np.zeros(limit), np.zeros(limit)
     omega, goodness = np.zeros(m), np.zeros(m)
     log = Trace(np.empty(iterations), np.empty(iterations), np.empty(iterations, dtype=np.int64),
@@ -105,16 +115,16 @@ def _step_loop(sat, row, col, p, rng, iterations):
     ni = iterations
 
     for t in range(1, iterations + 1):
-        regime = regime_of(h, p)
+        regime = regime_of(h, p) if feel else GOOD  # §10.7
         h_pre = h
         # 1. Perception: the valid moves.
         for d in range(4):
             valid[d] = 0 <= row + _DR[d] < side and 0 <= col + _DC[d] < side
         # 2. Attention selection.
         if regime == CRITICAL:
-            n = _top_attention(w, valid, m, limit, rng, selected)
+            n = _top_attention(w, valid, m, limit, rng, selected, held)
         else:
-            n = _sample_attention(w, valid, m, limit, rng, selected)
+            n = _sample_attention(w, valid, m, limit, rng, selected, held)
         # 3. Attention importance.
         for j in range(n):
             a[j] = w[selected[j]]
@@ -145,9 +155,9 @@ def _step_loop(sat, row, col, p, rng, iterations):
         # 11. Death: finish this step, then stop.
         dead = h < p.tau_d
         # 12. Memories, each with its own threshold.
-        if abs(f) > p.beta_s:
+        if abs(f) > p.beta_s and store_stm:  # §10.1
             _remember_short(stm, i_star, f, t, p.stm_capacity)
-        if abs(f) > p.beta_l:
+        if abs(f) > p.beta_l and store_ltm:  # §10.2
             _remember_long(ltm, i_star, f, t, p.ltm_capacity)
         # 13. Attention learning on the executed tuple.
         if regime == CRITICAL:
@@ -156,14 +166,14 @@ def _step_loop(sat, row, col, p, rng, iterations):
             rate = (p.lambda_l if abs(f) <= p.beta_s else p.lambda_m if abs(f) <= p.beta_l
                     else p.lambda_h)
             r = max(rate + RATE_SD * rng.standard_normal(), 0.0)
-        if f != 0:
+        if f != 0 and learn_attention:  # §10.4
             _learn_attention(w, i_star, sign(f) * r)
         # 14. Module learning, in a fresh random order.
         order = int(rng.random() * 6)
         for q in range(3):
             module = _ORDERS[order, q]
             credit = _module_credit(module, f, s[j_star], l[j_star])
-            if credit != 0:
+            if credit != 0 and learn_modules:  # §10.5
                 _learn_module(W, module, p.eta * credit)
         # 15. Log happiness and weighted goodness (updated w, new position).
         for k in range(m):
@@ -223,8 +233,12 @@ def running_sum(x, lo, hi):
 
 
 @njit(cache=True, inline="always")
-def _sample_attention(w, valid, m, limit, rng, selected):
-    """Two-stage weighted sampling without replacement [A8]; fills `selected`, returns the count."""
+def _sample_attention(w, valid, m, limit, rng, selected, held):
+    """Two-stage weighted sampling without replacement [A8]; fills `selected`, returns the count.
+
+    A drawn tuple's weight is set to 0 until the draws are done (`_hold`), so later picks pass it by
+    as the reference's do, at no cost per entry scanned; `held` keeps the weights to put back.
+    """
     block = np.zeros(4)
     left = np.zeros(4, dtype=np.int64)
     for d in range(4):
@@ -233,24 +247,39 @@ def _sample_attention(w, valid, m, limit, rng, selected):
             left[d] = m
     n_take = min(limit, left[0] + left[1] + left[2] + left[3])
     for j in range(n_take):
-        d, target = _pick(block, 0, 4, rng.random() * running_sum(block, 0, 4), selected, 0)
-        i, _ = _pick(w, d * m, (d + 1) * m, target, selected, j)
-        selected[j] = i
+        d, target = _pick(block, 0, 4, rng.random() * running_sum(block, 0, 4))
+        i, _ = _pick(w, d * m, (d + 1) * m, target)
+        _hold(w, i, selected, held, j)
         left[d] -= 1
-        block[d] = block[d] - w[i] if left[d] > 0 else 0.0
+        block[d] = block[d] - held[j] if left[d] > 0 else 0.0
+    _put_back(w, selected, held, n_take)
     return n_take
 
 
 @njit(cache=True, inline="always")
-def _pick(x, lo, hi, target, skip, n_skip):
-    """Index in [lo, hi) whose running sum first exceeds target (entries in skip[:n_skip] count 0).
+def _hold(w, i, selected, held, j):
+    """Select tuple i as the j-th: its weight goes to held[j] and w[i] to 0 until `_put_back`."""
+    selected[j] = i
+    held[j] = w[i]
+    w[i] = 0.0
 
-    Returns (index, residual target); on rounding overflow the last positive entry.
+
+@njit(cache=True, inline="always")
+def _put_back(w, selected, held, n):
+    for j in range(n):
+        w[selected[j]] = held[j]
+
+
+@njit(cache=True, inline="always")
+def _pick(x, lo, hi, target):
+    """Index in [lo, hi) whose running sum first exceeds target, and target less the sum before it.
+
+    On rounding overflow the last positive entry.
     """
     running = 0.0
     last = -1
     for n in range(lo, hi):
-        v = 0.0 if _in(skip, n_skip, n) else x[n]
+        v = x[n]
         if target < running + v:
             return n, target - running
         running += v
@@ -260,18 +289,22 @@ def _pick(x, lo, hi, target, skip, n_skip):
 
 
 @njit(cache=True, inline="always")
-def _top_attention(w, valid, m, limit, rng, selected):
-    """The top-A valid tuples by weight, ties broken at random [A32]; returns the count."""
+def _top_attention(w, valid, m, limit, rng, selected, held):
+    """The top-A valid tuples by weight, ties broken at random [A32]; returns the count.
+
+    Taken tuples are held at weight 0 as in `_sample_attention`; every other weight is positive
+    (the floor of §4.13), so 0 marks exactly the taken ones.
+    """
     n_candidates = 0
     for d in range(4):
         if valid[d]:
             n_candidates += m
     n_take = min(limit, n_candidates)
     for j in range(n_take):
-        best = -1.0
+        best = 0.0
         ties = 0
         for i in range(4 * m):
-            if not valid[i // m] or _in(selected, j, i):
+            if not valid[i // m] or w[i] == 0.0:
                 continue
             if w[i] > best:
                 best = w[i]
@@ -280,20 +313,13 @@ def _top_attention(w, valid, m, limit, rng, selected):
                 ties += 1
         chosen = int(rng.random() * ties) if ties > 1 else 0
         for i in range(4 * m):
-            if valid[i // m] and not _in(selected, j, i) and w[i] == best:
+            if valid[i // m] and w[i] == best:
                 if chosen == 0:
-                    selected[j] = i
+                    _hold(w, i, selected, held, j)
                     break
                 chosen -= 1
+    _put_back(w, selected, held, n_take)
     return n_take
-
-
-@njit(cache=True, inline="always")
-def _in(array, n, value) -> bool:
-    for q in range(n):
-        if array[q] == value:
-            return True
-    return False
 
 
 @njit(cache=True, inline="always")
@@ -338,7 +364,7 @@ def _feeling(g, n, regime):
 
 @njit(cache=True, inline="always")
 def _categorical(g, n, u):
-    return _pick(g, 0, n, u * running_sum(g, 0, n), _NO_SKIP, 0)[0]
+    return _pick(g, 0, n, u * running_sum(g, 0, n))[0]
 
 
 @njit(cache=True, inline="always")

@@ -6,17 +6,22 @@ they produce identical series; `tests/agent/test_kernel.py` holds them to that.
 
 Random stream, per iteration: selection (one `random()` per sampled tuple, or per tie broken when
 critical), one `random()` for the conscious decision, one `standard_normal()` for the learning rate
-outside the critical regime, one `random()` for the order of the module updates.
+outside the critical regime, one `random()` for the order of the module updates. A variant
+(docs/model.md §10) changes the regime or skips parts of steps 2, 12, 13 and 14, and keeps these
+draws (but for the selection's, §10.6).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
 
 from agent._params import (ATTENTION_FLOOR, H_MAX, KAPPA, MODULE_FLOOR, RATE_SD, REWARD_CENTRE,
                            Params)
+from agent._variants import (NO_ATTENTION_LEARNING, NO_BOTTLENECK, NO_FEELING, NO_LTM, NO_STM,
+                             NO_WORKSPACE_LEARNING)
 
 DIRECTIONS = ((-1, 0), (1, 0), (0, -1), (0, 1))
 """up, down, left, right as (row, column) offsets."""
@@ -40,6 +45,24 @@ class Trace(NamedTuple):
     """Index i* = d·m + k of the executed tuple (int)."""
     regime: np.ndarray
     """Start-of-step regime: GOOD, RISK or CRITICAL (int)."""
+
+
+class Step(NamedTuple):
+    """The state at the end of step t, for `run_reference`'s `observe` (copies, safe to keep)."""
+
+    t: int
+    h: float
+    w: tuple[float, ...]
+    """Attention weights after §4.13."""
+    W: tuple[float, float, float]
+    """Module weights (att, stm, ltm) after §4.14."""
+    stm: tuple[tuple[int, float, int], ...]
+    """Short-term memory beliefs (key, f, t), oldest first, after §4.12."""
+    ltm: tuple[tuple[int, float, int], ...]
+    selected: tuple[int, ...]
+    """The tuples §4.2 passed to the workspace, in selection order."""
+    credits: tuple[float, float, float]
+    """Each module's credit σ of §4.14 (att, stm, ltm)."""
 
 
 def lane_sum(values: list[float]) -> float:
@@ -71,10 +94,16 @@ def regime_of(h: float, p: Params) -> int:
 
 
 def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
-                  rng: np.random.Generator, iterations: int) -> Trace:
-    """Run one agent from `start` for up to `iterations` steps; its series, cut to NI."""
+                  rng: np.random.Generator, iterations: int, variant: int = 0,
+                  observe: Callable[[Step], None] | None = None) -> Trace:
+    """Run one agent from `start` for up to `iterations` steps; its series, cut to NI.
+
+    `variant` is the mask of mechanisms switched off (`agent._variants`, docs/model.md §10);
+    `observe`, if given, sees the `Step` state at the end of every step.
+    """
     side, _, m = satisfaction.shape
     K = 4 * m
+    limit = K if variant & NO_BOTTLENECK else p.attentional_limit  # §10.6
     w = [1.0 / K] * K  # attention weights over tuples i = d·m + k
     W = [1.0 / 3, 1.0 / 3, 1.0 / 3]  # module weights (att, stm, ltm)
     h = p.h0
@@ -84,15 +113,15 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
     log: list[list[float]] = [[] for _ in Trace._fields]
 
     for t in range(1, iterations + 1):
-        regime = regime_of(h, p)
+        regime = GOOD if variant & NO_FEELING else regime_of(h, p)  # §10.7
         h_pre = h
         # 1. Perception: the valid moves (perceived values are not used [A9]).
         valid = [0 <= row + dr < side and 0 <= col + dc < side for dr, dc in DIRECTIONS]
         # 2. Attention selection.
         if regime == CRITICAL:
-            selected = _top_attention(w, valid, m, p.attentional_limit, rng)
+            selected = _top_attention(w, valid, m, limit, rng)
         else:
-            selected = _sample_attention(w, valid, m, p.attentional_limit, rng)
+            selected = _sample_attention(w, valid, m, limit, rng)
         # 3. Attention importance.
         total = lane_sum([w[i] for i in selected])
         a = [w[i] / total for i in selected]
@@ -117,9 +146,9 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
         # 11. Death: finish this step, then stop.
         dead = h < p.tau_d
         # 12. Memories, each with its own threshold [A13-A15].
-        if abs(f) > p.beta_s:
+        if abs(f) > p.beta_s and not variant & NO_STM:  # §10.1
             _remember_short(stm, (i_star, f, t), p.stm_capacity)
-        if abs(f) > p.beta_l:
+        if abs(f) > p.beta_l and not variant & NO_LTM:  # §10.2
             _remember_long(ltm, (i_star, f, t), p.ltm_capacity)
         # 13. Attention learning on the executed tuple.
         if regime == CRITICAL:
@@ -127,18 +156,22 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
         else:
             rate = p.lambda_l if abs(f) <= p.beta_s else p.lambda_m if abs(f) <= p.beta_l else p.lambda_h
             r = max(rate + RATE_SD * rng.standard_normal(), 0.0)
-        if f != 0:
+        if f != 0 and not variant & NO_ATTENTION_LEARNING:  # §10.4
             w = _learn_attention(w, i_star, sign(f) * r)
         # 14. Module learning, in a fresh random order [A20, A30].
+        credits = [0.0, 0.0, 0.0]
         for module in MODULE_ORDERS[int(rng.random() * 6)]:
-            credit = _module_credit(module, f, s[j_star], l[j_star])
-            if credit != 0:
+            credits[module] = credit = _module_credit(module, f, s[j_star], l[j_star])
+            if credit != 0 and not variant & NO_WORKSPACE_LEARNING:  # §10.5
                 W = _learn_module(W, module, p.eta * credit)
         # 15. Log happiness and weighted goodness (updated w, new position).
         omega = [w[k] + w[m + k] + w[2 * m + k] + w[3 * m + k] for k in range(m)]
         wg = lane_sum([omega[k] * (H_MAX - float(satisfaction[row, col, k])) for k in range(m)])
         for series, value in zip(log, (h, wg, row, col, i_star, regime), strict=True):
             series.append(value)
+        if observe is not None:
+            observe(Step(t, h, tuple(w), (W[0], W[1], W[2]), tuple(stm), tuple(ltm),
+                         tuple(selected), (credits[0], credits[1], credits[2])))
         if dead:
             break
     return Trace(*(np.asarray(series) for series in log))

@@ -11,6 +11,7 @@ from agent._environment import Environment
 from agent._kernel import run_kernel, warm_up
 from agent._params import Params
 from agent._reference import run_reference
+from agent._variants import variant_flags
 
 METRICS: tuple[str, ...] = ("MH", "MWG", "FH", "HSD", "NI", "WGFP", "MTI")
 """The paper's metrics, in its table order."""
@@ -51,20 +52,22 @@ class Result:
 
 
 def simulate(env: Environment, params: Params, *, seed: int, iterations: int | None = None,
-             record: bool = False, reference: bool = False) -> Result:
+             record: bool = False, reference: bool = False, variant: str = "full") -> Result:
     """Run one agent with its own generator seeded `seed`; T = `iterations` or params.iterations.
 
-    `reference=True` runs the plain-Python definition instead of the compiled kernel (slow).
+    `reference=True` runs the plain-Python definition instead of the compiled kernel (slow);
+    `variant` names the model (`agent.VARIANTS`: "full", or an ablation of docs/model.md §10).
     """
     T = params.iterations if iterations is None else iterations
     if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
         raise ValueError(f"`iterations` must be an integer >= 1, got {T!r}")
+    flags = variant_flags(variant)
     rng = np.random.default_rng(seed)
     if not reference:
         warm_up()
     loop = run_reference if reference else run_kernel
     start = time.perf_counter()
-    trace = loop(env.satisfaction, env.start, params, rng, int(T))
+    trace = loop(env.satisfaction, env.start, params, rng, int(T), flags)
     elapsed = time.perf_counter() - start
     h, wg = trace.happiness, trace.wg
     ni = len(h)

@@ -17,11 +17,12 @@ SERIES = ("happiness", "wg", "position", "chosen", "regime")
 METRICS = ("FH", "MH", "HSD", "NI", "WGFP", "MWG", "died")
 
 
-def same_run(env, params, seed, iterations):
+def same_run(env, params, seed, iterations, variant="full"):
     """Run both engines; assert identical series and metrics; return the kernel's result."""
-    compiled = simulate(env, params, seed=seed, iterations=iterations, record=True)
+    compiled = simulate(env, params, seed=seed, iterations=iterations, record=True,
+                        variant=variant)
     reference = simulate(env, params, seed=seed, iterations=iterations, record=True,
-                         reference=True)
+                         reference=True, variant=variant)
     for field in SERIES:
         a, b = getattr(compiled.series, field), getattr(reference.series, field)
         assert a.dtype.kind == b.dtype.kind, field

@@ -110,15 +110,8 @@ def test_feeling(g, regime, expected):
 def test_pick(weights, target, expected):
     assert ref._pick(weights, target) == expected
     x = np.array([9.0] + weights)  # kernel indices are absolute within [lo, hi)
-    n, residual = kernel._pick(x, 1, len(x), target, np.zeros(1, dtype=np.int64), 0)
+    n, residual = kernel._pick(x, 1, len(x), target)
     assert (n - 1, residual) == expected
-
-
-def test_kernel_pick_skips_the_taken_entries():
-    x = np.array([1.0, 2.0, 3.0, 4.0])
-    taken = np.array([1, 2], dtype=np.int64)
-    assert kernel._pick(x, 0, 4, 1.5, taken, 2) == (3, 0.5)  # 1 + 0 + 0 + 4
-    assert kernel._pick(x, 0, 4, 1.5, taken, 1) == (2, 0.5)  # only 1 is skipped: 1 + 0 + 3
 
 
 @pytest.mark.parametrize(("u", "expected"), [(0.0, 0), (0.2, 0), (0.25, 2), (0.9, 2), (0.999, 2)],
@@ -392,10 +385,12 @@ def test_kernel_sample_attention_draws_like_the_reference(limit):
     valid = np.array(EDGE_VALID)
     rng = np.random.default_rng(5)
     selected = np.zeros(limit, dtype=np.int64)
+    held = np.zeros(limit)
     compiled = []
     for _ in range(300):
-        n = kernel._sample_attention(w, valid, EDGE_M, limit, rng, selected)
+        n = kernel._sample_attention(w, valid, EDGE_M, limit, rng, selected, held)
         compiled.append(list(selected[:n]))
+        assert list(w) == EDGE_W  # the held weights are put back
     assert compiled == draws(ref._sample_attention, EDGE_W, EDGE_VALID, EDGE_M, limit, 5, 300)
 
 
@@ -444,10 +439,12 @@ def test_kernel_top_attention_draws_like_the_reference(valid, limit):
     w = [0.1, 0.2, 0.2, 0.05, 0.2, 0.05, 0.1, 0.1]
     rng = np.random.default_rng(13)
     selected = np.zeros(limit, dtype=np.int64)
+    weights, held = np.array(w), np.zeros(limit)
     compiled = []
     for _ in range(200):
-        n = kernel._top_attention(np.array(w), np.array(valid), m, limit, rng, selected)
+        n = kernel._top_attention(weights, np.array(valid), m, limit, rng, selected, held)
         compiled.append(list(selected[:n]))
+        assert list(weights) == w
     assert compiled == draws(ref._top_attention, w, valid, m, limit, 13, 200)
 
 
