@@ -46,3 +46,18 @@ def variant_flags(name: str) -> int:
         raise ValueError(f"unknown variant {name!r}{did_you_mean(str(name), VARIANTS)}; "
                          f"choose from {', '.join(VARIANTS)}")
     return FLAGS[name]
+
+VARIANT_SUMMARY: dict[str, str] = {
+    "full": "the model of docs/model.md §4, nothing switched off",
+    "no-stm": "§10.1: nothing enters the short-term memory; its lookups return 0",
+    "no-ltm": "§10.2: nothing enters the long-term memory; its lookups return 0",
+    "no-memory": "§10.3: no-stm and no-ltm together",
+    "no-attention-learning": "§10.4: the attention weights stay uniform",
+    "no-workspace-learning": "§10.5: the module weights stay at 1/3 each",
+    "no-bottleneck": "§10.6: the attentional limit is every valid tuple",
+    "no-feeling": "§10.7: every step runs in the good regime (no risk or critical reshaping, "
+                  "no critical top-A, no near-death learning rate)",
+    "random-walk": "§10.8: all of the above: a uniformly random valid move and magnitude each "
+                   "step, nothing learned",
+}
+"""What each variant switches off, in one line (the exact rules are docs/model.md §10)."""

@@ -2,7 +2,8 @@
 
 Data goes to stdout, progress and logs to stderr. Exit codes: 0 success, 1 runtime error,
 2 usage or configuration error; errors print one `Error: …` line (a traceback only with --debug).
-The commands live in `_simulate`, `_tuning` and `_reports`; this module builds the parser.
+The commands live in `_simulate`, `_tuning`, `_reports` and `_ablate`; this module builds the
+parser.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import sys
 from collections.abc import Sequence
 
 from gw_tune import __version__
+from gw_tune import _ablate
 from gw_tune._base import COMMANDS as _COMMANDS
 from gw_tune._base import Command, UsageError
 from gw_tune._reports import cmd_dashboard, cmd_export, cmd_report, cmd_validate
@@ -63,6 +65,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated environments (default: all nine, e.g. ES20M5,ES100M5)")
     p.add_argument("--format", choices=("table", "csv", "json"), default="table",
                    help="output format (default: table)")
+    _add_common(p)
+
+    p = sub.add_parser("ablate", help=_ablate.cmd_ablate.__doc__.split("\n")[0],
+                       description=inspect.cleandoc(_ablate.cmd_ablate.__doc__),
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    _ablate.add_arguments(p)
+    _add_storage(p)
     _add_common(p)
 
     p = sub.add_parser("studies", help=cmd_studies.__doc__, description=cmd_studies.__doc__)

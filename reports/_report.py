@@ -13,6 +13,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import make_environment, simulate
 from reports import _plots as plots
+from reports._ablation_page import report_part as ablation_part
 from reports._curves import alive_average, record_series
 from reports._data import (PAPER_SETS, environment_tables, pareto_table, paper_set,
                            summary_table, trials_table)
@@ -102,9 +103,16 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     csv(check.differences, "validation_differences.csv")
     csv(check.death_rates, "validation_death_rates.csv")
 
+    ablation = ablation_part(chosen_params, out, label=f"trial {chosen.number}",
+                             seed=spec.suite.seed, envs=spec.suite.envs,
+                             iterations=spec.suite.iterations, log=log)
+    files += ablation.files
+
     sections = _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_env,
                          importances is not None, check, names, chosen_params)
     sections.insert(2, _confirmation_section(spec, race, race_frame))
+    after_validation = next(n for n, section in enumerate(sections) if section.id == "validation") + 1
+    sections.insert(after_validation, ablation.section)
     write_text(out / "index.html", page(f"gw-tune report: study {study.study_name}",
                                         spec.description, sections))
     files.append("index.html")

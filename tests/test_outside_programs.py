@@ -46,7 +46,7 @@ def run_without_outside_programs(ci: str | None) -> subprocess.CompletedProcess:
 def test_without_browser_or_server_the_tests_skip_and_say_how_to_get_them():
     run = run_without_outside_programs(ci=None)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "2 skipped" in run.stdout and "passed" not in run.stdout
+    assert "3 skipped" in run.stdout and "passed" not in run.stdout
     assert "apt-get install chromium chromium-driver" in run.stdout
     assert "apt-get install postgresql" in run.stdout
 
@@ -56,4 +56,4 @@ def test_under_ci_a_missing_browser_or_server_fails():
     run = run_without_outside_programs(ci="true")
     assert run.returncode == 1, run.stdout + run.stderr
     assert "skipped" not in run.stdout
-    assert "1 failed, 1 error" in run.stdout  # the browser check runs in a fixture: an error
+    assert "1 failed, 2 errors" in run.stdout  # the browser check runs in a fixture: errors

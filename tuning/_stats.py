@@ -99,3 +99,14 @@ def holm(pvalues: Sequence[float], alpha: float) -> list[bool]:
             break
         rejected[i] = True
     return rejected
+
+
+def holm_adjusted(pvalues: Sequence[float]) -> list[float]:
+    """Holm's adjusted p-values: hypothesis i is rejected by `holm(pvalues, α)` iff adjusted ≤ α."""
+    order = sorted(range(len(pvalues)), key=lambda i: pvalues[i])
+    adjusted = [1.0] * len(pvalues)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (len(pvalues) - rank) * pvalues[i]))
+        adjusted[i] = running
+    return adjusted

@@ -78,7 +78,8 @@ def test_report_renders_in_chromium(made, browser, tmp_path):
     broken = [src for src, complete, width in images if not (complete and width > 0)]
     assert not broken, f"images that did not load: {broken}"
     tables = browser.execute_script("return [...document.querySelectorAll('table')].map(t => t.id)")
-    for table_id in ("t-summary", "t-pareto", "t-env-chosen", "t-validation-differences", "t-trials"):
+    for table_id in ("t-summary", "t-pareto", "t-env-chosen", "t-validation-differences",
+                     "t-ablation_summary", "t-trials"):
         assert table_id in tables
     rows = browser.execute_script("return document.querySelectorAll('#t-trials tbody tr').length")
     assert rows == len(made.study().trials) or "GW_TUNE_REPORT" in os.environ
@@ -90,3 +91,22 @@ def test_report_renders_in_chromium(made, browser, tmp_path):
     if keep:
         browser.set_window_size(1366, 2400)
         Path(keep).write_bytes(browser.get_screenshot_as_png())
+
+
+def test_ablation_page_renders_in_chromium(browser, cli, tmp_path):
+    out = tmp_path / "ablation"
+    code, _, _ = cli("ablate", "--params", "paper-final", "--envs", "ES20M5,ES20M20",
+                     "--iterations", 60, "--draws", 3, "--out", out, "-q")
+    assert code == 0
+    browser.get((out / "index.html").resolve().as_uri())
+    images = browser.execute_script(
+        "return [...document.images].map(i => [i.getAttribute('src'), i.complete, i.naturalWidth])")
+    assert [(src, complete, width > 0) for src, complete, width in images] == [
+        ("differences.png", True, True)]
+    tables = browser.execute_script("return [...document.querySelectorAll('table')].map(t => t.id)")
+    assert {"t-summary", "t-differences", "t-variants", "t-env-MH", "t-env-MWG", "t-env-deaths",
+            "t-setup"} <= set(tables)
+    rows = browser.execute_script("return document.querySelectorAll('#t-summary tbody tr').length")
+    assert rows == 9  # the full model and the eight variants
+    assert browser.execute_script("return document.documentElement.scrollWidth") <= 1366
+    assert png_pixels_vary(browser.get_screenshot_as_png())
