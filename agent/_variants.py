@@ -44,7 +44,7 @@ def variant_flags(name: str) -> int:
     """The mask of a variant's name; an unknown name is a ValueError with a suggestion."""
     if name not in FLAGS:
         raise ValueError(f"unknown variant {name!r}{did_you_mean(str(name), VARIANTS)}; "
-                         f"choose from {', '.join(VARIANTS)}")
+                         f"the variants are {', '.join(VARIANTS)}")
     return FLAGS[name]
 
 VARIANT_SUMMARY: dict[str, str] = {
