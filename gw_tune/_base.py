@@ -37,15 +37,25 @@ def log(args: argparse.Namespace, message: str) -> None:
         print(message, file=sys.stderr, flush=True)
 
 
-def read_storage(args: argparse.Namespace) -> Any:
-    """The storage of a command that only reads: it must exist already."""
+def read_storage(args: argparse.Namespace, *urls: str | None) -> Any:
+    """The storage of a command that only reads (--storage, or the one `urls` gives): it must
+    exist already."""
     from tuning import open_storage
 
-    return open_storage(args.storage, create=False)
+    return open_storage(urls[0] if urls else args.storage, create=False)
 
 
-def emit(args: argparse.Namespace, data: Any, table: Callable[[], None]) -> None:
-    """Print `data` as --format asks: json, yaml, csv (rows of dicts), or `table()`'s own layout."""
+def comma_list(text: str | None, default: tuple[str, ...]) -> tuple[str, ...]:
+    """The names of a comma-separated option (--envs, --variants), or `default` without one;
+    the library checks them."""
+    if text is None:
+        return default
+    return tuple(name.strip() for name in text.split(",") if name.strip())
+
+
+def emit(args: argparse.Namespace, data: Any, table: Callable[[], None], rows: Any = None) -> None:
+    """Print `data` as --format asks: json or yaml; csv of `rows` (a DataFrame or rows of dicts;
+    default: `data`); or `table()`, the command's own layout."""
     if args.format == "json":
         print(json.dumps(data, indent=2, default=_plain))
     elif args.format == "yaml":
@@ -55,9 +65,15 @@ def emit(args: argparse.Namespace, data: Any, table: Callable[[], None]) -> None
     elif args.format == "csv":
         import pandas as pd
 
-        print(pd.DataFrame(data).to_csv(index=False), end="")
+        print(pd.DataFrame(data if rows is None else rows).to_csv(index=False), end="")
     else:
         table()
+
+
+def records(frame: Any) -> list[dict[str, Any]]:
+    """A DataFrame's rows as JSON-ready dicts: NaN becomes null, numpy scalars plain numbers."""
+    rows = frame.astype(object).where(frame.notna(), None).to_dict(orient="records")
+    return [{k: _plain(v) if hasattr(v, "item") else v for k, v in row.items()} for row in rows]
 
 
 def _plain(value: Any) -> Any:

@@ -6,19 +6,25 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from gw_tune._base import command, emit, log, read_storage, usage_error
+from gw_tune._base import command, emit, log, read_storage, records, usage_error
 
 
 def _stored(args: argparse.Namespace) -> tuple[Any, Any, Any]:
-    """(study, its stored spec, the chosen trial) for report, validate and export."""
+    """(study, its stored spec, the chosen trial) for report, validate, export and ablate."""
     from reports import choice_text, choose
-    from tuning import load, stored_spec
 
-    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
-    spec = stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
+    study, spec = _stored_study(args, args.study, args.storage)
     chosen = choose(study, spec.selection, args.trial)
     log(args, f"trial {chosen.number}: {choice_text(study, spec, args.trial)}")
     return study, spec, chosen
+
+
+def _stored_study(args: argparse.Namespace, name: str, url: str | None) -> tuple[Any, Any]:
+    """(study, its stored spec) of study `name` in the storage at `url`."""
+    from tuning import load, stored_spec
+
+    study = load(read_storage(args, url), name)  # StudyNotFound: one line, exit 1
+    return study, stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
 
 
 @command
@@ -70,6 +76,96 @@ def _validation_table(result: Any) -> None:
         print("\ndeath rates (exact 95 % CI):")
         print(result.death_rates.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     print(f"\n{result.sentence}")
+
+
+@command
+def cmd_compare(args: argparse.Namespace) -> int:
+    """Put stored studies side by side: each one's pick tested on held-out draws against paper-final."""
+    from reports import CompareEntry, check_draws, compare, comparison_labels, write_comparison
+    from tuning import describe
+
+    if args.benchmark:
+        return _benchmark(args)
+    if not args.study:
+        raise usage_error("give the studies to compare: --study A --study B, or --benchmark "
+                          "FILE.yaml (see --help)")
+    check_draws(args.draws)  # before the studies are looked up
+    urls = args.storage or [None]
+    if len(urls) == 1:
+        urls = urls * len(args.study)
+    if len(urls) != len(args.study):
+        raise usage_error(f"give one --storage for every study, or one for all: got {len(urls)} "
+                          f"for {len(args.study)} studies")
+    loaded = [_stored_study(args, name, url) for name, url in zip(args.study, urls, strict=True)]
+    wheres = [describe(url) for url in urls]
+    entries = [CompareEntry(label, study, spec, where) for label, (study, spec), where
+               in zip(comparison_labels(args.study, wheres), loaded, wheres, strict=True)]
+    result = compare(entries, draws=args.draws, log=lambda m: log(args, m))
+    if args.format:
+        _print_table(args, result.table)
+        return 0
+    out = Path(args.out) if args.out else Path("runs") / "compare"
+    try:
+        write_comparison(result, out)
+    except OSError as exc:
+        raise RuntimeError(f"cannot write the comparison to {out}: {exc.strerror or exc}") from None
+    print((out / "index.html").resolve())
+    return 0
+
+
+def _benchmark(args: argparse.Namespace) -> int:
+    """`compare --benchmark FILE.yaml`: run or resume the tuner benchmark, then write or print it."""
+    import sys
+    import time
+
+    from reports import analyse_benchmark, load_benchmark, run_benchmark, write_benchmark
+    from tuning import describe
+
+    if args.study:
+        raise usage_error("--benchmark runs its own studies: give --study or --benchmark, not both")
+    if args.storage and len(args.storage) > 1:
+        raise usage_error("--benchmark keeps its studies in one storage: give --storage once")
+    url = args.storage[0] if args.storage else None
+    bench = load_benchmark(args.benchmark)
+    where = describe(url)
+    for sampler in bench.skipped:
+        log(args, f"{sampler} is left out: it needs PyTorch (pip install -e '.[gp]')")
+    log(args, f"benchmark `{bench.name}` ({args.benchmark}): {len(bench.studies())} studies in "
+        f"{where}")
+    start = time.perf_counter()
+    try:
+        found = run_benchmark(bench, url, log=lambda m: log(args, m))
+    except KeyboardInterrupt:
+        print("Error: interrupted; what finished is stored: run the same command to continue",
+              file=sys.stderr)
+        return 130
+    result = analyse_benchmark(bench, found)
+    seconds = time.perf_counter() - start
+    log(args, f"benchmark `{bench.name}`: {seconds:.1f} s")
+    if args.format:
+        _print_table(args, result.table)
+        return 0
+    out = Path(args.out) if args.out else Path("runs") / bench.name
+    try:
+        write_benchmark(bench, result, out, seconds)
+    except OSError as exc:
+        raise RuntimeError(f"cannot write the benchmark to {out}: {exc.strerror or exc}") from None
+    print((out / "index.html").resolve())
+    return 0
+
+
+def _print_table(args: argparse.Namespace, table: Any) -> None:
+    """A comparison table on stdout: csv, json or yaml records (full precision, NaN as null), or
+    one column per study (table)."""
+    import pandas as pd
+
+    def transposed() -> None:
+        with pd.option_context("display.width", 250, "display.max_columns", 50,
+                               "display.max_rows", 200, "display.max_colwidth", 60):
+            print(table.set_index(table.columns[0]).T.to_string(
+                float_format=lambda x: f"{x:.4f}"))
+
+    emit(args, records(table), transposed, rows=table)
 
 
 @command

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from gw_tune._base import command, emit, log
+from gw_tune._base import command, emit, comma_list, log
 
 
 @command
@@ -22,7 +22,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     params = Params.load(args.params)
     if args.iterations is not None:
         params = params.replace(iterations=args.iterations)
-    envs = SUITE if args.envs is None else tuple(n.strip() for n in args.envs.split(",") if n.strip())
+    envs = comma_list(args.envs, SUITE)
     check_options(envs, args.draws, args.seed)
     log(args, f"simulating {args.params}: {len(envs)} environments x {args.draws} draws, "
         f"T = {params.iterations}, seed {args.seed}")

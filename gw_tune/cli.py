@@ -2,8 +2,8 @@
 
 Data goes to stdout, progress and logs to stderr. Exit codes: 0 success, 1 runtime error,
 2 usage or configuration error (the libraries' `ConfigError`); errors print one `Error: …` line
-(a traceback only with --debug). The commands live in `_simulate`, `_tuning` and `_reports`; this
-module builds the parser, each shared option defined once below.
+(a traceback only with --debug). The commands live in `_simulate`, `_tuning`, `_reports` and
+`_ablate`; this module builds the parser from the options of `_options`, each defined once.
 """
 
 from __future__ import annotations
@@ -14,9 +14,11 @@ import sys
 from collections.abc import Sequence
 
 from gw_tune import __version__
+from gw_tune import _options as options
+from gw_tune._ablate import cmd_ablate
 from gw_tune._base import COMMANDS as _COMMANDS
 from gw_tune._base import Command, usage_error
-from gw_tune._reports import cmd_dashboard, cmd_export, cmd_report, cmd_validate
+from gw_tune._reports import cmd_compare, cmd_dashboard, cmd_export, cmd_report, cmd_validate
 from gw_tune._simulate import cmd_simulate
 from gw_tune._tuning import cmd_confirm, cmd_run, cmd_show, cmd_studies
 
@@ -36,14 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
                      epilog="Exit codes: 0 success, 1 runtime error, 2 usage or configuration "
                             "error.\nEach COMMAND has its own --help.")
     parser.add_argument("--version", action="version", version=f"gw-tune {__version__}")
-    _add_run_options(parser)
-    _add_storage(parser)
-    _add_common(parser)
+    options.add_run_options(parser)
+    options.add_common(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     p = _subcommand(sub, "run", cmd_run)
-    _add_run_options(p, defaults=False)  # the top level's defaults hold
-    _add_storage(p)
+    options.add_run_options(p, defaults=False)  # the top level's defaults hold
 
     p = _subcommand(sub, "simulate", cmd_simulate)
     p.add_argument("--params", default="initial", metavar="PRESET|FILE.yaml",
@@ -56,106 +56,103 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, metavar="S", help="suite seed (default: 0)")
     p.add_argument("--envs", metavar="LIST",
                    help="comma-separated environments (default: all nine, e.g. ES20M5,ES100M5)")
-    _add_format(p, csv=True)
+    options.add_format(p, csv=True)
+
+    _ablate_parser(_subcommand(sub, "ablate", cmd_ablate))
 
     p = _subcommand(sub, "studies", cmd_studies)
-    _add_storage(p)
-    _add_format(p, csv=True)
+    options.add_storage(p)
+    options.add_format(p, csv=True)
 
     p = _subcommand(sub, "show", cmd_show)
-    _add_stored_study(p)
-    _add_format(p)
+    options.add_stored_study(p)
+    options.add_format(p)
 
     p = _subcommand(sub, "confirm", cmd_confirm)
-    _add_stored_study(p)
+    options.add_stored_study(p)
     p.add_argument("--blocks", type=int, metavar="N",
                    help="the race's budget in blocks (default: the study's `confirm.blocks`; "
                         "more extends a finished race)")
 
     p = _subcommand(sub, "report", cmd_report)
-    _add_stored_study(p, trial=True)
+    options.add_stored_study(p, trial=True)
     p.add_argument("--out", metavar="DIR", help="report directory (default: runs/STUDY/report)")
 
     p = _subcommand(sub, "validate", cmd_validate)
-    _add_stored_study(p, trial=True)
+    options.add_stored_study(p, trial=True)
     p.add_argument("--draws", type=int, default=20, metavar="D",
                    help="held-out draws of the environments (default: 20)")
     p.add_argument("--seed", type=int, metavar="S",
                    help="suite seed of the held-out draws (default: the study's; the held-out "
                         "draws are numbered from 200000 either way)")
-    _add_format(p)
+    options.add_format(p)
+
+    p = _subcommand(sub, "compare", cmd_compare)
+    p.add_argument("--study", action="append", metavar="NAME",
+                   help=f"{options.STORED_STUDY}; repeat it: --study A --study B")
+    p.add_argument("--benchmark", metavar="FILE.yaml",
+                   help="run (or resume) a tuner benchmark instead, e.g. studies/benchmark.yaml")
+    options.add_storage(p, many=True)
+    p.add_argument("--draws", type=int, default=20, metavar="D",
+                   help="held-out draws of each study's suite (default: 20; a benchmark sets "
+                        "its own)")
+    p.add_argument("--out", metavar="DIR",
+                   help="output directory (default: runs/compare, or runs/BENCHMARK)")
+    options.add_format(p, csv=True, instead_of="the comparison table")
 
     p = _subcommand(sub, "export", cmd_export)
-    _add_stored_study(p, trial=True)
+    options.add_stored_study(p, trial=True)
     p.add_argument("-o", "--output", required=True, metavar="FILE.yaml",
                    help="where to write the parameter file (- for stdout)")
 
     p = _subcommand(sub, "dashboard", cmd_dashboard)
-    _add_stored_study(p)
+    options.add_stored_study(p)
     p.add_argument("--port", type=int, default=8080, help="port on 127.0.0.1 (default: 8080)")
     return parser
 
 
-# ----------------------------------------------------------------------------- the shared options
-
-def _subcommand(sub: argparse._SubParsersAction, name: str, func: Command) -> argparse.ArgumentParser:
+def _subcommand(sub: argparse._SubParsersAction, name: str,
+                func: Command) -> argparse.ArgumentParser:
     """The parser of command `name`: its help from `func`'s docstring, -q and --debug."""
     doc = inspect.cleandoc(func.__doc__ or "")
     parser = sub.add_parser(name, help=doc.split("\n")[0], description=doc,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
-    _add_common(parser)
+    options.add_common(parser)
     return parser
 
 
-def _add_run_options(parser: argparse.ArgumentParser, *, defaults: bool = True) -> None:
-    """The main job's options, at the top level (with their defaults) and under `run` (without,
-    so that `gw-tune --trials 5 run --study x` keeps the 5)."""
-    def default(value: object) -> object:
-        return value if defaults else argparse.SUPPRESS
+def _ablate_parser(parser: argparse.ArgumentParser) -> None:
+    from agent import ABLATIONS
+    from gw_tune._ablate import DEFAULT_DRAWS
 
-    parser.add_argument("--study", metavar="NAME|FILE.yaml", default=default(None),
-                        help="the study file to run: a shipped study's name (final, smoke, …) or "
-                             "a path to a YAML file. (The other commands' --study is the name the "
-                             "study is stored under: the file's `name`.)")
-    parser.add_argument("--trials", type=int, default=default(200), metavar="N",
-                        help="complete trials the study should hold in total (default: 200)")
-    parser.add_argument("--workers", type=int, default=default(1), metavar="K",
-                        help="worker processes on the same storage (default: 1)")
-    parser.add_argument("--no-confirm", action="store_true", default=default(False),
-                        help="skip the confirmation race after the search (the pick then comes "
-                             "from the study's selection rule, unconfirmed)")
-
-
-def _add_stored_study(parser: argparse.ArgumentParser, *, trial: bool = False) -> None:
-    """A command on one stored study: --study NAME and --storage (and --trial, with `trial`)."""
-    parser.add_argument("--study", required=True, metavar="NAME",
-                        help="a stored study's name: the `name` in its study file, as "
-                             "`gw-tune studies` lists it (not a file)")
-    _add_storage(parser)
-    if trial:
-        parser.add_argument("--trial", type=int, metavar="N",
-                            help="use trial N instead of the confirmation race's pick")
-
-
-def _add_storage(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--storage", metavar="URL", default=argparse.SUPPRESS,
-                        help="an Optuna storage: a journal file path or an RDB URL such as "
-                             "postgresql+psycopg2://user@host/db (default: runs/gw-tune.journal)")
-
-
-def _add_format(parser: argparse.ArgumentParser, *, csv: bool = False) -> None:
-    """--format: json and yaml print the command's data, table its own layout; csv, for the
-    commands whose data is one table."""
-    choices = ("table", "csv", "json", "yaml") if csv else ("table", "json", "yaml")
-    parser.add_argument("--format", choices=choices, default="table",
-                        help=f"output format: {', '.join(choices)} (default: table)")
-
-
-def _add_common(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-q", "--quiet", action="store_true", default=argparse.SUPPRESS,
-                        help="no progress or log lines on stderr")
-    parser.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
-                        help="show a traceback on errors")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--params", metavar="PRESET|FILE.yaml",
+                       help="the parameter set: initial, paper-final, paper-final-literal or a "
+                            "parameter YAML file (gw-tune export writes one)")
+    which.add_argument("--study", metavar="NAME",
+                       help=f"{options.STORED_STUDY}; the set is its pick (the confirmation "
+                            f"race's, else its selection rule's), in the study's environments, T "
+                            f"and suite seed")
+    options.add_storage(parser)
+    options.add_trial(parser)
+    parser.add_argument("--draws", type=int, default=DEFAULT_DRAWS, metavar="N",
+                        help=f"draws of the environments (default: {DEFAULT_DRAWS}; at least 2)")
+    parser.add_argument("--seed", type=int, metavar="S",
+                        help="suite seed (default: 0, or the study's)")
+    parser.add_argument("--first-draw", type=int, metavar="D",
+                        help="number of the first draw (default: 200000, the held-out draws that "
+                             "no search or confirmation race uses)")
+    parser.add_argument("--variants", metavar="LIST",
+                        help=f"comma-separated variants to compare with the full model (default: "
+                             f"all: {','.join(ABLATIONS)})")
+    parser.add_argument("--envs", metavar="LIST",
+                        help="comma-separated environments (default: the nine, or the study's)")
+    parser.add_argument("--iterations", type=int, metavar="T",
+                        help="iterations per run (default: the set's own, or the study's)")
+    parser.add_argument("--out", metavar="DIR",
+                        help="directory for the CSV tables, the figure and index.html (default: "
+                             "runs/ablation/SET, or runs/STUDY/ablation; with --format, both)")
+    options.add_format(parser, csv=True, instead_of="the summary table")
 
 
 # ----------------------------------------------------------------------------- running a command

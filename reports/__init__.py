@@ -1,16 +1,28 @@
 """Presentation: tables, plots and the HTML report, computed from stored studies.
 
-Compute first (`_data`, `_curves`, `_validate`, `_hypervolume`), then draw (`_plots`, `_html`);
-`_report` writes the directory, `_export` the parameter file, `_selection` chooses the trial.
+Compute first (`_data`, `_curves`, `_validate`, `_hypervolume`, `_ablation`, `_compare`,
+`_benchmark`), then draw (`_plots`, `_html`, `_ablation_page`); `_report` writes the directory,
+`_export` the parameter file, `_selection` chooses the trial.
 """
 
+from reports._ablation import Ablation, ablate, check_variants
+from reports._ablation_page import display_table as ablation_table
+from reports._ablation_page import write_ablation
+from reports._benchmark import analyse as analyse_benchmark
+from reports._benchmark import load_benchmark, run_benchmark, write_benchmark
+from reports._compare import Entry as CompareEntry
+from reports._compare import compare, write_comparison
+from reports._compare import labels as comparison_labels
 from reports._export import RefusedOutput, export_document, write_export
 from reports._paper import published_table
 from reports._report import Report, write_report
 from reports._selection import NoFeasibleTrial, choice_text, choose
 from reports._tables import PAPER_COLUMNS, paper_table
-from reports._validate import DEFAULT_DRAWS, Validation, validate
+from reports._validate import DEFAULT_DRAWS, Validation, check_draws, validate
 
-__all__ = ["DEFAULT_DRAWS", "PAPER_COLUMNS", "NoFeasibleTrial", "RefusedOutput", "Report",
-           "Validation", "choice_text", "choose", "export_document", "paper_table",
-           "published_table", "validate", "write_export", "write_report"]
+__all__ = ["DEFAULT_DRAWS", "PAPER_COLUMNS", "Ablation", "CompareEntry", "NoFeasibleTrial",
+           "RefusedOutput", "Report", "Validation", "ablate", "ablation_table",
+           "analyse_benchmark", "check_draws", "check_variants", "choice_text", "choose",
+           "compare", "comparison_labels", "export_document", "load_benchmark", "paper_table",
+           "published_table", "run_benchmark", "validate", "write_ablation", "write_benchmark",
+           "write_comparison", "write_export", "write_report"]

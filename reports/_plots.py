@@ -162,3 +162,103 @@ def confirmation_figure(table: pd.DataFrame, names: list[str]) -> Figure:
     ax.set_title("From search to confirmation: how far each candidate's values moved")
     ax.grid(alpha=0.3)
     return fig
+
+
+def _study_colours(names: list[str]) -> dict[str, str]:
+    palette = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
+               "#17becf", "#7f7f7f", "#bcbd22"]
+    return {name: palette[i % len(palette)] for i, name in enumerate(names)}
+
+
+def comparison_history_figure(history: pd.DataFrame, directions: dict[str, str]) -> Figure:
+    """Per objective, every study's best feasible value so far against its complete trials."""
+    metrics = list(directions)
+    fig = Figure(figsize=(WIDTH, 3.0 * len(metrics)), layout="constrained")
+    axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
+    colours = _study_colours(list(dict.fromkeys(history["study"])))
+    for ax, metric in zip(axes, metrics):
+        for name, frame in history[history.metric == metric].groupby("study", sort=False):
+            ax.step(frame["complete"], frame["best"], where="post", color=colours[name], label=name)
+        arrow = "higher is better" if directions[metric] == "maximize" else "lower is better"
+        ax.set_ylabel(metric)
+        ax.set_title(f"Best feasible {metric} so far, on each study's search draws ({arrow})",
+                     fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("complete trials")
+    return fig
+
+
+def comparison_differences_figure(table: pd.DataFrame, metrics: list[str]) -> Figure:
+    """Per objective, each study's held-out difference to paper-final with its 95 % interval."""
+    fig = Figure(figsize=(WIDTH, 1.2 + 0.45 * len(table) * len(metrics)), layout="constrained")
+    axes = fig.subplots(1, len(metrics), squeeze=False)[0]
+    colours = _study_colours(list(table["study"]))
+    y = np.arange(len(table))[::-1]
+    for ax, metric in zip(axes, metrics):
+        diff = table[f"{metric} diff"].to_numpy(dtype=float)
+        low = diff - table[f"{metric} 95% low"].to_numpy(dtype=float)
+        high = table[f"{metric} 95% high"].to_numpy(dtype=float) - diff
+        for i, name in enumerate(table["study"]):
+            ax.errorbar(diff[i], y[i], xerr=[[low[i]], [high[i]]], fmt="o", capsize=4,
+                        color=colours[name])
+        ax.axvline(0.0, color="#555555", linewidth=1, linestyle="--")
+        ax.set_yticks(y, list(table["study"]))
+        ax.set_xlabel(f"held-out {metric}: chosen − paper-final")
+        ax.grid(alpha=0.3, axis="x")
+    fig.suptitle("Held-out differences against paper-final (95 % paired t intervals)")
+    return fig
+
+
+def benchmark_budget_figure(picks: pd.DataFrame, directions: dict[str, str],
+                            paper_final: dict[str, float]) -> Figure:
+    """Per objective: each sampler's held-out value of its pick against budget (median over
+    seeds, interquartile band), paper-final as a dashed line."""
+    metrics = list(directions)
+    fig = Figure(figsize=(WIDTH, 3.2 * len(metrics)), layout="constrained")
+    axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
+    colours = _study_colours(list(dict.fromkeys(picks["sampler"])))
+    budgets = sorted(set(zip(picks["budget runs"], picks["checkpoint"])))
+    for ax, metric in zip(axes, metrics):
+        column = f"held-out {metric}"
+        for sampler, frame in picks.groupby("sampler", sort=False):
+            stats = frame.groupby("budget runs")[column].quantile([0.25, 0.5, 0.75]).unstack()
+            ax.plot(stats.index, stats[0.5], marker="o", color=colours[sampler], label=sampler)
+            ax.fill_between(stats.index, stats[0.25], stats[0.75], color=colours[sampler],
+                            alpha=0.15)
+        if metric in paper_final:
+            ax.axhline(paper_final[metric], color="#333333", linestyle="--", linewidth=1,
+                       label="paper-final")
+        arrow = "higher is better" if directions[metric] == "maximize" else "lower is better"
+        ax.set_ylabel(f"held-out {metric}")
+        ax.set_title(f"Held-out {metric} of each sampler's confirmed pick ({arrow})", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[-1].set_xticks([b for b, _ in budgets], [f"{c} trials\n{b:,} runs" for b, c in budgets])
+    axes[-1].set_xlabel("budget: search trials, and simulator runs including the race's cap")
+    return fig
+
+
+def benchmark_gap_figure(picks: pd.DataFrame, directions: dict[str, str]) -> Figure:
+    """Per objective and sampler: search value minus held-out value of every pick (its optimism)."""
+    metrics = list(directions)
+    fig = Figure(figsize=(WIDTH, 3.0 * len(metrics)), layout="constrained")
+    axes = fig.subplots(len(metrics), 1, squeeze=False)[:, 0]
+    samplers = list(dict.fromkeys(picks["sampler"]))
+    colours = _study_colours(samplers)
+    for ax, metric in zip(axes, metrics):
+        for x, sampler in enumerate(samplers):
+            gaps = picks.loc[picks.sampler == sampler, f"{metric} gap"].to_numpy(dtype=float)
+            jitter = np.linspace(-0.15, 0.15, len(gaps)) if len(gaps) > 1 else np.zeros(1)
+            ax.scatter(x + jitter, gaps, s=18, color=colours[sampler], alpha=0.7)
+            if len(gaps):
+                ax.hlines(np.median(gaps), x - 0.3, x + 0.3, color="black", linewidth=2)
+        ax.axhline(0.0, color="#555555", linewidth=1, linestyle="--")
+        ax.set_xticks(range(len(samplers)), samplers)
+        better = "higher" if directions[metric] == "maximize" else "lower"
+        ax.set_ylabel(f"{metric}: search − held-out")
+        ax.set_title(f"{metric} on the search draws minus on the held-out draws (every pick; "
+                     f"{better} is better, so {'> 0' if better == 'higher' else '< 0'} is optimism)",
+                     fontsize=10)
+        ax.grid(alpha=0.3, axis="y")
+    return fig

@@ -41,10 +41,8 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
              seed: int | None = None) -> Validation:
     """Run the chosen set and the paper's sets on `draws` held-out draws (numbered from 200,000
     of the study's suite seed, or of `seed`) and test chosen against paper-final."""
-    if draws < 2:
-        raise ConfigError(f"--draws must be >= 2 (a confidence interval needs two), got {draws}")
     seed = spec.suite.seed if seed is None else seed
-    check_options(spec.suite.envs, draws, seed)
+    check_validation(spec, draws, seed)
     numbers = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + draws)
     prepare_environments(spec.suite.envs, seed=seed, draws=numbers)
     sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}
@@ -61,6 +59,18 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
     differences = _paired(per_draw, spec)
     return Validation(seed, tuple(numbers), per_draw, differences, pd.DataFrame(rates),
                       _sentence(differences, spec, draws, rates))
+
+
+def check_draws(draws: int) -> None:
+    """A held-out test needs at least two draws (for its interval)."""
+    if draws < 2:
+        raise ConfigError(f"--draws must be >= 2 (a confidence interval needs two), got {draws}")
+
+
+def check_validation(spec: StudySpec, draws: int, seed: int | None = None) -> None:
+    """What `validate` refuses: too few draws, or more than the suite's limits allow."""
+    check_draws(draws)
+    check_options(spec.suite.envs, draws, spec.suite.seed if seed is None else seed)
 
 
 def _rate_row(name: str, deaths: int, runs: int) -> dict[str, object]:

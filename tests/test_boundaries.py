@@ -13,6 +13,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("agent", "tuning", "reports", "gw_tune")
 """Lowest first: a package may import only those before it (and itself)."""
+SCRIPTS = "benchmarks"
+"""Outside the layers: may use every package, through its public API."""
 
 
 def imports(source: str) -> list[tuple[int, str, list[str]]]:
@@ -34,7 +36,7 @@ def violations(package: str, where: str, source: str) -> list[str]:
         if top not in LAYERS or top == package:
             continue
         at = f"{where}:{line}"
-        if LAYERS.index(top) > LAYERS.index(package):
+        if package in LAYERS and LAYERS.index(top) > LAYERS.index(package):
             bad.append(f"{at}: {package} imports {module}, a layer above it")
         if any(part.startswith("_") for part in rest):
             bad.append(f"{at}: imports the private module {module}; use `from {top} import …`")
@@ -49,7 +51,7 @@ def violations(package: str, where: str, source: str) -> list[str]:
 
 def test_packages_use_each_other_only_through_their_public_api():
     bad = []
-    for package in LAYERS:
+    for package in (*LAYERS, SCRIPTS):
         for path in sorted((ROOT / package).rglob("*.py")):
             bad += violations(package, str(path.relative_to(ROOT)), path.read_text())
     assert not bad, "\n".join(bad)

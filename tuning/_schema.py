@@ -14,6 +14,8 @@ Study attrs:
     race:<id>:meta       a confirmation race: settings, reference, candidates, complete_at_start
     race:<id>:block:<b>  its block b: the draws and every candidate's runs
     pick                 the last finished race's pick (`Pick`)
+    benchmark:<c>        in a study of a tuner benchmark (`reports._benchmark`): its record at
+                         checkpoint c (the pick, the race's runs, the held-out test)
 
 Trial attrs:
     worker               the worker id of the process that ran it (`tuning._storage.worker_id`)
@@ -24,6 +26,8 @@ Trial attrs:
     fail_reason          why it failed, one line
     baseline             the preset or parameter file an enqueued baseline repeats
     retries, retry_of    on a trial enqueued again after its worker died: how often, and which trial
+    oat                  under the one-at-a-time sampler: the step that proposed the trial, its
+                         incumbent and value (`tuning._oat.Proposal.tag`), written before its params
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ SESSION_PREFIX = "session:"
 SESSION_WORKERS = "workers"  # in a session record: the worker ids of that session
 RACE_PREFIX = "race:"
 ATTR_PICK = "pick"
+BENCHMARK_PREFIX = "benchmark:"
 
 ATTR_WORKER = "worker"
 ATTR_PARAMS = "agent_params"
@@ -59,6 +64,7 @@ ATTR_FAIL = "fail_reason"
 ATTR_BASELINE = "baseline"
 ATTR_RETRIES = "retries"
 ATTR_RETRY_OF = "retry_of"
+ATTR_OAT = "oat"
 
 
 class NotAGwTuneStudy(LookupError):
@@ -134,6 +140,21 @@ def retries(trial: FrozenTrial) -> int:
     return int(trial.user_attrs.get(ATTR_RETRIES, 0))
 
 
+def retry_of(trial: FrozenTrial) -> int | None:
+    """The number of the trial this one repeats (its worker died), if it is a retry."""
+    return trial.user_attrs.get(ATTR_RETRY_OF)
+
+
+def record_oat_tag(study: optuna.Study, trial: FrozenTrial, tag: dict[str, Any]) -> None:
+    """Tag a RUNNING trial with the one-at-a-time step that proposed it, before its params are
+    stored (other workers then see its point as taken)."""
+    study._storage.set_trial_user_attr(trial._trial_id, ATTR_OAT, tag)  # noqa: SLF001
+
+
+def oat_tag(trial: FrozenTrial) -> dict[str, Any] | None:
+    return trial.user_attrs.get(ATTR_OAT)
+
+
 def baseline_attrs(name: str) -> dict[str, Any]:
     """User attrs of an enqueued baseline trial."""
     return {ATTR_BASELINE: name}
@@ -147,6 +168,11 @@ def baseline_trials(study: optuna.Study) -> dict[str, FrozenTrial]:
         if name and name not in out:
             out[name] = trial
     return out
+
+
+def baseline_trial(study: optuna.Study, name: str) -> FrozenTrial | None:
+    """The first trial (in any state) that runs baseline `name`."""
+    return next((t for t in study.get_trials(deepcopy=False) if baseline_name(t) == name), None)
 
 
 def trial_with_params(study: optuna.Study, params: Params) -> FrozenTrial | None:
@@ -293,3 +319,18 @@ def stored_pick(study: optuna.Study) -> Pick | None:
 
 def write_pick(study: optuna.Study, pick: Pick) -> None:
     study.set_user_attr(ATTR_PICK, pick.to_dict())
+
+
+# ----------------------------------------------------------------------------- tuner benchmarks
+
+def benchmark_key(checkpoint: int) -> str:
+    return f"{BENCHMARK_PREFIX}{checkpoint}"
+
+
+def benchmark_record(attrs: dict[str, Any], checkpoint: int) -> dict[str, Any] | None:
+    """A benchmark study's record at `checkpoint` (None: not reached yet)."""
+    return attrs.get(benchmark_key(checkpoint))
+
+
+def write_benchmark_record(study: optuna.Study, checkpoint: int, record: dict[str, Any]) -> None:
+    study.set_user_attr(benchmark_key(checkpoint), record)
