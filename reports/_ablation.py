@@ -146,10 +146,9 @@ def _differences(per_draw: pd.DataFrame, variants: tuple[str, ...]) -> pd.DataFr
         for variant in variants:
             ours = per_draw[per_draw.variant == variant].set_index("draw").loc[full.index]
             test = paired(ours[metric], full[metric], level)
-            p = min(1.0, 2 * min(test.p_greater(), paired(full[metric], ours[metric]).p_greater()))
             family.append({"variant": variant, "metric": metric, "full": float(full[metric].mean()),
                            "value": float(ours[metric].mean()), "difference": test.mean,
-                           "low": test.low, "high": test.high, "p": p, "draws": test.n})
+                           "low": test.low, "high": test.high, "p": test.p, "draws": test.n})
         for row, adjusted in zip(family, holm_adjusted([r["p"] for r in family]), strict=True):
             row["p (Holm)"] = adjusted
             row["verdict"] = verdict(row["difference"], adjusted, direction)

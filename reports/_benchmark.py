@@ -397,10 +397,9 @@ def _sampler_rows(bench: BenchmarkSpec, at: pd.DataFrame, directions: dict[str, 
                         f"{metric} gap (median)": float(frame[f"{metric} gap"].median())})
             if oat is not None and sampler != "oat" and len(oat) == len(frame):
                 vs = paired(diff, oat[f"{metric} diff"].to_numpy(dtype=float))
-                p = min(1.0, 2 * min(vs.p_greater(), paired(oat[f"{metric} diff"], diff).p_greater()))
                 row[f"{metric} vs oat"] = vs.mean
-                row[f"{metric} vs oat p"] = p
-                tests.append((len(rows), metric, p))
+                row[f"{metric} vs oat p"] = vs.p
+                tests.append((len(rows), metric, vs.p))
         row["feasible share"] = float(frame["feasible"].mean())
         row["beats paper-final share"] = float(frame["beats paper-final"].mean())
         rows.append(row)
