@@ -5,8 +5,15 @@ the ablation variants; also the helpers the other packages share (the one error 
 input, the "did you mean" hint, the guarded YAML loader).
 """
 
-from agent._environment import (SUITE, Environment, build_environment, clear_cache,
-                                make_environment, parse_name, prepare_environments)
+from agent._environment import (
+                                SUITE,
+                                Environment,
+                                build_environment,
+                                clear_cache,
+                                make_environment,
+                                parse_name,
+                                prepare_environments,
+)
 from agent._errors import ConfigError
 from agent._kernel import warm_up
 from agent._params import MAX_ITERATIONS, Params

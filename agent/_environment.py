@@ -162,7 +162,8 @@ def build_environment(name: str, seed: int, draw: int, *, with_grid: bool = True
     for array in (grid, pref_ids, satisfaction):
         if array is not None:
             array.setflags(write=False)
-    return Environment(name=name, grid=grid, pref_ids=pref_ids, satisfaction=satisfaction,
+    return Environment(name=name, grid=grid,  # type: ignore[arg-type]  # None: built on first use
+                       pref_ids=pref_ids, satisfaction=satisfaction,
                        seed=seed, draw=draw, env_seed=env_seed, agent_seed=agent_seed)
 
 
@@ -195,7 +196,7 @@ def prepare_environments(names: Sequence[str], *, seed: int, draws: Iterable[int
         _envstore.remove_stale_temporaries(directory)
     largest_first = sorted(jobs, key=_cells, reverse=True)
     envs = dict(zip(largest_first, _map_threads(lambda key: _load_or_build(key, directory),
-                                                largest_first)))
+                                                largest_first), strict=True))
     _remember({key: envs[key] for key in jobs})
 
 

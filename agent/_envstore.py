@@ -65,7 +65,9 @@ def build_id() -> str:
     """What the cached numbers depend on beyond the key: NumPy (its sine dispatches on the CPU's
     SIMD features) and SciPy versions, the machine and its byte order. Another build rebuilds."""
     try:
-        from numpy._core._multiarray_umath import __cpu_features__ as features
+        from numpy._core._multiarray_umath import (  # type: ignore[import-not-found]
+            __cpu_features__ as features,
+        )
     except ImportError:  # a NumPy that moved it: the version alone still separates builds
         features = {}
     simd = zlib.crc32(",".join(sorted(k for k, on in features.items() if on)).encode())
@@ -94,7 +96,7 @@ def save(env: Environment, directory: Path) -> int:
     arrays = (env.satisfaction, np.ascontiguousarray(env.pref_ids, dtype=np.int64))
     crc = 0
     for array in arrays:
-        crc = zlib.crc32(memoryview(array).cast("B"), crc)
+        crc = zlib.crc32(array.data.cast("B"), crc)
     header = meta(env.name, env.seed, env.draw, env.side, env.magnitudes, env.env_seed,
                   env.agent_seed) | {"crc32": crc}
     directory.mkdir(parents=True, exist_ok=True)
@@ -107,7 +109,7 @@ def save(env: Environment, directory: Path) -> int:
         with os.fdopen(fd, "wb") as out:
             out.write(_header_bytes(header))
             for array in arrays:
-                out.write(memoryview(array).cast("B"))
+                out.write(array.data.cast("B"))
         os.replace(tmp, path_for(directory, env.name, env.seed, env.draw))
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

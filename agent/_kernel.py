@@ -14,11 +14,24 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from agent._params import (ATTENTION_FLOOR, H_MAX, KAPPA, MODULE_FLOOR, RATE_SD, REWARD_CENTRE,
-                           Params)
+from agent._params import (
+    ATTENTION_FLOOR,
+    H_MAX,
+    KAPPA,
+    MODULE_FLOOR,
+    RATE_SD,
+    REWARD_CENTRE,
+    Params,
+)
 from agent._reference import ATT, CRITICAL, GOOD, LANES, LTM, MODULE_ORDERS, RISK, STM, Trace
-from agent._variants import (NO_ATTENTION_LEARNING, NO_BOTTLENECK, NO_FEELING, NO_LTM, NO_STM,
-                             NO_WORKSPACE_LEARNING)
+from agent._variants import (
+    NO_ATTENTION_LEARNING,
+    NO_BOTTLENECK,
+    NO_FEELING,
+    NO_LTM,
+    NO_STM,
+    NO_WORKSPACE_LEARNING,
+)
 
 _DR = np.array([-1, 1, 0, 0], dtype=np.int64)
 _DC = np.array([0, 0, -1, 1], dtype=np.int64)
@@ -48,8 +61,8 @@ class KernelParams(NamedTuple):
     @classmethod
     def of(cls, p: Params, variant: int = 0) -> KernelParams:
         """The record of `p`; fixed Python types, so every call hits the same compiled signature."""
-        return cls(*(int(getattr(p, name)) if name in Params.INTEGER_FIELDS else
-                     float(getattr(p, name)) for name in cls._fields[:-1]), int(variant))
+        return cls._make([*(int(getattr(p, name)) if name in Params.INTEGER_FIELDS else
+                            float(getattr(p, name)) for name in cls._fields[:-1]), int(variant)])
 
 
 class Memory(NamedTuple):
@@ -61,7 +74,7 @@ class Memory(NamedTuple):
     keys: np.ndarray
     fs: np.ndarray
     ts: np.ndarray
-    count: np.ndarray
+    count: np.ndarray  # type: ignore[assignment]  # shadows tuple.count, which the kernel never calls
 
 
 def run_kernel(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
@@ -107,7 +120,7 @@ def _step_loop(sat, row, col, p, rng, iterations):
     valid = np.zeros(4, dtype=np.bool_)
     selected = np.zeros(limit, dtype=np.int64)
     held = np.zeros(limit)  # §4.2: the weights of the tuples selected so far
-    a, s, l, g = np.zeros(limit), np.zeros(limit), np.zeros(limit), np.zeros(limit)
+    a, s, l, g = np.zeros(limit), np.zeros(limit), np.zeros(limit), np.zeros(limit)  # noqa: E741
     omega, goodness = np.zeros(m), np.zeros(m)
     log = Trace(np.empty(iterations), np.empty(iterations), np.empty(iterations, dtype=np.int64),
                 np.empty(iterations, dtype=np.int64), np.empty(iterations, dtype=np.int64),

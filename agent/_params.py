@@ -142,7 +142,7 @@ class Params:
         return dataclasses.replace(self, **changes)
 
 
-_PRESET_VALUES: dict[str, dict[str, int | float]] = {
+_PRESET_VALUES: dict[str, dict[str, Any]] = {
     "initial": dict(iterations=100, h0=5.0, fatigue=0.1, tau_d=2.0, tau_c=3.0, tau_r=4.0,
                     attentional_limit=2, stm_capacity=3, beta_s=2.0, ltm_capacity=2, beta_l=4.0,
                     lambda_l=0.05, lambda_m=0.1, lambda_h=0.2, eta=0.05),
@@ -209,4 +209,5 @@ def _validate(p: Params) -> None:
 
 
 def _fields_in(rule: str) -> list[str]:
-    return [n for n in Params.field_names() if n in rule.replace("<", " ").replace(">", " ").split()]
+    words = rule.replace("<", " ").replace(">", " ").split()
+    return [n for n in Params.field_names() if n in words]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+
 def abs_sin(x: np.ndarray) -> np.ndarray:
     """Likes extremes."""
     return np.abs(10 * np.sin(x / 10 * np.pi / 2))

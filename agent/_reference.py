@@ -18,10 +18,23 @@ from typing import NamedTuple
 
 import numpy as np
 
-from agent._params import (ATTENTION_FLOOR, H_MAX, KAPPA, MODULE_FLOOR, RATE_SD, REWARD_CENTRE,
-                           Params)
-from agent._variants import (NO_ATTENTION_LEARNING, NO_BOTTLENECK, NO_FEELING, NO_LTM, NO_STM,
-                             NO_WORKSPACE_LEARNING)
+from agent._params import (
+    ATTENTION_FLOOR,
+    H_MAX,
+    KAPPA,
+    MODULE_FLOOR,
+    RATE_SD,
+    REWARD_CENTRE,
+    Params,
+)
+from agent._variants import (
+    NO_ATTENTION_LEARNING,
+    NO_BOTTLENECK,
+    NO_FEELING,
+    NO_LTM,
+    NO_STM,
+    NO_WORKSPACE_LEARNING,
+)
 
 DIRECTIONS = ((-1, 0), (1, 0), (0, -1), (0, 1))
 """up, down, left, right as (row, column) offsets."""
@@ -127,7 +140,7 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
         a = [w[i] / total for i in selected]
         # 4. Memory lookup (memories as before this step).
         s = [_recall(stm, i) for i in selected]
-        l = [2.0 * _recall(ltm, i) for i in selected]
+        l = [2.0 * _recall(ltm, i) for i in selected]  # noqa: E741 — the spec's l, the LTM score
         # 5. Raw scores.
         g = [W[ATT] * a[j] + W[STM] * s[j] + W[LTM] * l[j] for j in range(len(selected))]
         # 6. Rectify [A11].
@@ -154,7 +167,8 @@ def run_reference(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
         if regime == CRITICAL:
             r = min(max(1.0 - (h_pre - p.tau_d) / (p.tau_c - p.tau_d), 0.0), 1.0)
         else:
-            rate = p.lambda_l if abs(f) <= p.beta_s else p.lambda_m if abs(f) <= p.beta_l else p.lambda_h
+            rate = (p.lambda_l if abs(f) <= p.beta_s else
+                    p.lambda_m if abs(f) <= p.beta_l else p.lambda_h)
             r = max(rate + RATE_SD * rng.standard_normal(), 0.0)
         if f != 0 and not variant & NO_ATTENTION_LEARNING:  # §10.4
             w = _learn_attention(w, i_star, sign(f) * r)
@@ -274,7 +288,8 @@ def _remember_short(stm: list[tuple[int, float, int]], belief: tuple[int, float,
 
 def _remember_long(ltm: list[tuple[int, float, int]], belief: tuple[int, float, int],
                    capacity: int) -> None:
-    """LTM: upsert, then evict the least relevant (smallest |f|, oldest first) — maybe the new one."""
+    """LTM: upsert, then evict the least relevant (smallest |f|, the oldest first): maybe the new
+    one."""
     _upsert(ltm, belief)
     if len(ltm) > capacity:
         ltm.pop(min(range(len(ltm)), key=lambda n: (abs(ltm[n][1]), ltm[n][2])))

@@ -47,6 +47,14 @@ class Result:
     """Mean wall-clock milliseconds per iteration (whole run / NI; a speed figure)."""
     died: bool
     series: Series | None = None
+    """The per-iteration record, for a run made with `record=True`."""
+
+    @property
+    def recorded(self) -> Series:
+        """`series`, of a run made with `record=True` (ValueError for any other)."""
+        if self.series is None:
+            raise ValueError("the run was not recorded: simulate(..., record=True) records it")
+        return self.series
 
     def metrics(self) -> dict[str, float | int | bool]:
         return {**{k: getattr(self, k) for k in METRICS}, "died": self.died}

@@ -24,8 +24,8 @@ class _Loader(yaml.SafeLoader):
     def compose_node(self, parent: Any, index: Any) -> Any:
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
-            raise yaml.YAMLError(f"line {event.start_mark.line + 1}: YAML aliases (*{event.anchor}) "
-                                 f"are not accepted; write the value out")
+            raise yaml.YAMLError(f"line {event.start_mark.line + 1}: YAML aliases "
+                                 f"(*{event.anchor}) are not accepted; write the value out")
         self._depth = getattr(self, "_depth", 0) + 1
         try:
             if self._depth > MAX_YAML_DEPTH:

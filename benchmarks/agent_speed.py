@@ -117,14 +117,15 @@ def main() -> None:
         ok = value >= target if op == ">=" else value <= target
         print(f"{label:30s} {fmt.format(value):>12s}   target {op} {fmt.format(target):>10s}   "
               f"{'ok' if ok else 'MISSED'}")
-    print(f"{'reference (Python) steps/s, m = 5':30s} {figures['reference_steps_per_s_m5']:>12,.0f}")
+    print(f"{'reference (Python) steps/s, m = 5':30s} "
+          f"{figures['reference_steps_per_s_m5']:>12,.0f}")
     print("prepare the final study's 180 environments, fresh processes "
           f"({args.builds} runs each; median is the figure above):")
     for mode, row in prepared.items():
         print(f"  {mode:5s} wall min/median/max {row['min_wall_s']:.2f} / "
-              f"{row['median_wall_s']:.2f} / {row['max_wall_s']:.2f} s, CPU {row['median_cpu_s']:.1f}"
-              f" s, peak RSS {row['peak_rss_mb']:.0f} MB; other processes meanwhile "
-              f"{row['median_others_cpu_s']:.1f} CPU-s")
+              f"{row['median_wall_s']:.2f} / {row['max_wall_s']:.2f} s, "
+              f"CPU {row['median_cpu_s']:.1f} s, peak RSS {row['peak_rss_mb']:.0f} MB; "
+              f"other processes meanwhile {row['median_others_cpu_s']:.1f} CPU-s")
 
 
 def prepare_figures(runs: int) -> dict[str, dict[str, float]]:

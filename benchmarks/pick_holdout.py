@@ -12,7 +12,6 @@ draws, paired over draws with 95 % t intervals:
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile
@@ -83,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         for label, name in (("rule", "search rule (unconfirmed)"), ("race", "race's pick")):
-            print(f"| {r['seed']} | {name}, trial {r['unconfirmed' if label == 'rule' else 'pick']} | "
+            trial = r["unconfirmed" if label == "rule" else "pick"]
+            print(f"| {r['seed']} | {name}, trial {trial} | "
                   f"{_cell(r[f'{label}_MH'])} | {_cell(r[f'{label}_MWG'])} | "
                   f"{r[f'{label}_deaths']} / {r['paper_final_deaths']} of {r['runs']} | "
                   + (f"{r['search_s']:.1f} s | {r['confirm_s']:.1f} s | {r['ratio']:.2f} |"

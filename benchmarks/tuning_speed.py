@@ -26,7 +26,8 @@ def measure(study: str, trials: int, workers: int, storage: str) -> dict[str, fl
     clear_cache()  # every run builds its environments, as a first run would:
     spec = load_study(study)
     with tempfile.TemporaryDirectory() as tmp, _environment_cache(Path(tmp) / "envs"):  # cold
-        url = f"sqlite:///{Path(tmp) / 's.db'}" if storage == "sqlite" else str(Path(tmp) / "s.journal")
+        url = (f"sqlite:///{Path(tmp) / 's.db'}" if storage == "sqlite"
+               else str(Path(tmp) / "s.journal"))
         built = []
         start = time.perf_counter()
         result = run_study(spec, storage_url=url, trials=trials, workers=workers,

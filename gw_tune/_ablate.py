@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from gw_tune._base import command, emit, comma_list, log, records, usage_error
+from gw_tune._base import comma_list, command, emit, log, records, usage_error
 
 DEFAULT_DRAWS = 10
 

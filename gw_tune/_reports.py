@@ -80,7 +80,8 @@ def _validation_table(result: Any) -> None:
 
 @command
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Put stored studies side by side: each one's pick tested on held-out draws against paper-final."""
+    """Put stored studies side by side: each one's pick tested on held-out draws against
+    paper-final."""
     from reports import CompareEntry, check_draws, compare, comparison_labels, write_comparison
     from tuning import describe
 
@@ -114,7 +115,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _benchmark(args: argparse.Namespace) -> int:
-    """`compare --benchmark FILE.yaml`: run or resume the tuner benchmark, then write or print it."""
+    """`compare --benchmark FILE.yaml`: run or resume the tuner benchmark; write or print it."""
     import sys
     import time
 
@@ -206,14 +207,16 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     study_id = load(storage, args.study)._study_id  # StudyNotFound: one line, exit 1
 
     class Quiet(WSGIRequestHandler):
-        def log_message(self, *_args) -> None:  # no access log on stderr
+        def log_message(self, *_args: Any) -> None:  # no access log on stderr
             pass
 
     try:
-        server = make_server("127.0.0.1", args.port, read_only(optuna_dashboard.wsgi(storage), args.port),
+        server = make_server("127.0.0.1", args.port,
+                             read_only(optuna_dashboard.wsgi(storage), args.port),
                              handler_class=Quiet)
     except OSError as exc:
-        raise RuntimeError(f"cannot listen on 127.0.0.1:{args.port}: {exc.strerror or exc}") from None
+        raise RuntimeError(f"cannot listen on 127.0.0.1:{args.port}: "
+                           f"{exc.strerror or exc}") from None
     print(f"http://127.0.0.1:{args.port}/dashboard/studies/{study_id}", flush=True)
     log(args, "optuna-dashboard ignores Optuna 5 constraints (its Pareto view includes infeasible "
         "trials): the report is the authoritative view")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from gw_tune._base import command, emit, comma_list, log
+from gw_tune._base import comma_list, command, emit, log
 
 
 @command

@@ -16,7 +16,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from tuning import NothingToConfirm, Progress, describe, load_study, run_study, trial_target
 
     if args.study is None:
-        raise usage_error("give a study: gw-tune --study final --trials 200 (or a COMMAND; see --help)")
+        raise usage_error("give a study: gw-tune --study final --trials 200 "
+                          "(or a COMMAND; see --help)")
     spec = load_study(args.study)
     progress = None if args.quiet else Progress(trial_target(spec, args.trials))
     try:
@@ -100,7 +101,8 @@ def cmd_show(args: argparse.Namespace) -> int:
 def _show_table(info: dict[str, Any]) -> None:
     prov = info["provenance"] or {}
     counts = ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v)
-    objectives = ", ".join(f"{m} ({d})" for m, d in zip(info["metrics"] or [], info["directions"]))
+    objectives = ", ".join(f"{m} ({d})" for m, d in zip(info["metrics"] or [], info["directions"],
+                                                         strict=False))
     print(f"study        {info['study']}\nfingerprint  {info['fingerprint']}\n"
           f"objectives   {objectives}\n"
           f"trials       {counts}\n"

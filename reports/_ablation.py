@@ -17,13 +17,20 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from agent import ABLATIONS, SUITE, Params, suite_runs, variant_flags
-from tuning import (HOLDOUT_FIRST_DRAW, ConfigError, check_options, holm_adjusted, paired,
-                    rate_interval)
+from tuning import (
+    HOLDOUT_FIRST_DRAW,
+    ConfigError,
+    check_options,
+    holm_adjusted,
+    paired,
+    rate_interval,
+)
 
 COMPARED: dict[str, str] = {"MH": "maximize", "MWG": "minimize", "death rate": "minimize"}
 """The metrics compared, each with the direction that is better."""
@@ -142,7 +149,7 @@ def _differences(per_draw: pd.DataFrame, variants: tuple[str, ...]) -> pd.DataFr
     level = 1 - (1 - LEVEL) / len(variants)
     rows = []
     for metric, direction in COMPARED.items():
-        family = []
+        family: list[dict[str, Any]] = []
         for variant in variants:
             ours = per_draw[per_draw.variant == variant].set_index("draw").loc[full.index]
             test = paired(ours[metric], full[metric], level)

@@ -8,6 +8,7 @@ call.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from pathlib import Path
 
@@ -168,14 +169,17 @@ def write_files(ablation: Ablation, out: Path, prefix: str = "") -> list[str]:
     for name, frame in (("summary", ablation.summary), ("differences", ablation.differences),
                         ("by_env", ablation.by_env), ("per_draw", ablation.per_draw),
                         ("runs", ablation.runs)):
-        write_with(out / f"{prefix}{name}.csv",
-                   lambda tmp, frame=frame: spreadsheet_safe(frame).to_csv(tmp, index=False))
+        write_with(out / f"{prefix}{name}.csv", functools.partial(_write_csv, frame))
         files.append(f"{prefix}{name}.csv")
     fig = differences_figure(ablation)
     write_with(out / f"{prefix}differences.png",
                lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
     files.append(f"{prefix}differences.png")
     return files
+
+
+def _write_csv(frame: pd.DataFrame, path: Path) -> None:
+    spreadsheet_safe(frame).to_csv(path, index=False)
 
 
 def write_ablation(ablation: Ablation, out: Path) -> list[str]:

@@ -27,19 +27,39 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import optuna
 import pandas as pd
 
-from agent import Params, did_you_mean, load_yaml_file, prepare_environments, warm_up
+from agent import did_you_mean, load_yaml_file, prepare_environments, warm_up
 from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
 from reports._validate import validate
-from tuning import (CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, HOLDOUT_FIRST_DRAW, SAMPLERS,
-                    ConfigError, NothingToConfirm, StudySpec, baseline_trial, benchmark_record,
-                    die_with_parent, holm, load_race, load_study, open_storage, paired,
-                    parse_study, resolve_study_path, run_race, run_study, trial_params,
-                    write_benchmark_record)
+from tuning import (
+    CONFIRM_FIRST_DRAW,
+    DEATH_AGGREGATES,
+    HOLDOUT_FIRST_DRAW,
+    SAMPLERS,
+    ConfigError,
+    NothingToConfirm,
+    StudySpec,
+    baseline_trial,
+    benchmark_record,
+    die_with_parent,
+    holm,
+    load_race,
+    load_study,
+    open_storage,
+    paired,
+    parse_study,
+    resolve_study_path,
+    run_race,
+    run_study,
+    trial_params,
+    write_benchmark_record,
+)
+
 KEYS = ("name", "description", "study", "samplers", "seeds", "checkpoints", "holdout_draws",
         "options", "confirm")
 SEEDLESS = ("oat",)
@@ -223,7 +243,8 @@ def _search_phase(bench: BenchmarkSpec, specs: list[StudySpec], url: str | None,
     suite = bench.problem.suite
     prepare_environments(suite.envs, seed=suite.seed, draws=range(suite.draws))
     start = time.perf_counter()
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+             else os.cpu_count() or 1)
     jobs = [(spec, url, checkpoint) for spec in specs]
     if cores < 2 or len(jobs) < 2:
         for job in jobs:
@@ -265,13 +286,15 @@ def _race(spec: StudySpec, study: optuna.Study, checkpoint: int,
         race, pick = run_race(spec, study)
     except NothingToConfirm:  # every trial confidently over a constraint: paper-final stands in
         return {"pick": None, "race_runs": 0}
-    race = load_race(study, spec, race.id)
-    runs = sum(e.runs for e in race.entries)
+    stored = load_race(study, spec, race.id)
+    assert stored is not None  # run_race has just stored it
+    runs = sum(e.runs for e in stored.entries)
     log(f"  {spec.name}: race at {checkpoint} picks trial {pick.trial} ({runs} runs)")
     return {"pick": pick.to_dict(), "race_runs": runs}
 
 
-def _holdout_phase(bench: BenchmarkSpec, storage, todo, races: dict[str, dict[str, Any]],
+def _holdout_phase(bench: BenchmarkSpec, storage: optuna.storages.BaseStorage,
+                   todo: list[tuple[str, int, StudySpec]], races: dict[str, dict[str, Any]],
                    checkpoint: int, log: Callable[[str], None]) -> None:
     """Each new pick and paper-final on the held-out draws; the checkpoint record stored."""
     problem = bench.problem
@@ -285,12 +308,12 @@ def _holdout_phase(bench: BenchmarkSpec, storage, todo, races: dict[str, dict[st
         number = race["pick"]["trial"] if race["pick"] else _reference(study, spec)
         check = validate(spec, trial_params(trials[number]), draws=bench.holdout_draws)
         per_draw = check.per_draw.set_index("set")
-        held = {name: {column: [float(v) for v in per_draw.loc[name, column]]
+        held = {name: {column: [float(v) for v in np.asarray(per_draw.loc[name, column])]
                        for column in (*metrics, "deaths")} for name in ("chosen", "paper-final")}
         record = {"sampler": sampler, "seed": seed, "checkpoint": checkpoint,
                   "complete": sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials),
                   "trial": number, **race,
-                  "search": dict(zip(metrics, trials[number].values)),
+                  "search": dict(zip(metrics, trials[number].values, strict=True)),
                   "held_out": held, "runs_per_draw": len(problem.suite.envs),
                   "draws": [draws[0], draws[-1]]}
         write_benchmark_record(study, checkpoint, record)
@@ -305,10 +328,10 @@ def _reference(study: optuna.Study, spec: StudySpec) -> int:
     raise RuntimeError(f"study `{study.study_name}` has no trial of its reference baseline")
 
 
-def records(bench: BenchmarkSpec, storage) -> list[dict[str, Any]]:
+def records(bench: BenchmarkSpec, storage: optuna.storages.BaseStorage) -> list[dict[str, Any]]:
     """Every stored checkpoint record of the benchmark's studies."""
     out = []
-    for sampler, seed, spec in bench.studies():
+    for _, _, spec in bench.studies():
         attrs = _attrs(storage, spec)
         found = [benchmark_record(attrs, c) for c in bench.checkpoints]
         out += [{**record, "study": spec.name} for record in found if record is not None]
@@ -348,7 +371,8 @@ def _pick_row(bench: BenchmarkSpec, r: dict[str, Any], directions: dict[str, str
                            "confirmed": r["pick"] is not None,
                            "confident": bool(r["pick"] and r["pick"]["confident"]),
                            "search runs": r["checkpoint"] * bench.problem.runs_per_trial,
-                           "race runs": r["race_runs"], "budget runs": bench.budget(r["checkpoint"])}
+                           "race runs": r["race_runs"],
+                           "budget runs": bench.budget(r["checkpoint"])}
     better = []
     for metric, direction in directions.items():
         test = paired(held["chosen"][metric], held["paper-final"][metric])
@@ -375,10 +399,12 @@ def _sampler_rows(bench: BenchmarkSpec, at: pd.DataFrame, directions: dict[str, 
     def per_seed(sampler: str) -> pd.DataFrame:
         frame = at[at.sampler == sampler].sort_values("seed")
         if sampler in SEEDLESS and len(frame):
-            frame = pd.concat([frame] * bench.seeds, ignore_index=True).assign(seed=range(bench.seeds))
+            frame = pd.concat([frame] * bench.seeds,
+                              ignore_index=True).assign(seed=range(bench.seeds))
         return frame
 
-    rows, tests = [], []
+    rows: list[dict[str, Any]] = []
+    tests: list[tuple[int, str, float]] = []
     oat = per_seed("oat") if "oat" in bench.samplers else None
     for sampler in bench.samplers:
         frame = per_seed(sampler)
@@ -403,7 +429,8 @@ def _sampler_rows(bench: BenchmarkSpec, at: pd.DataFrame, directions: dict[str, 
         row["feasible share"] = float(frame["feasible"].mean())
         row["beats paper-final share"] = float(frame["beats paper-final"].mean())
         rows.append(row)
-    for (i, metric, _), rejected in zip(tests, holm([p for _, _, p in tests], ALPHA)):
+    for (i, metric, _), rejected in zip(tests, holm([p for _, _, p in tests], ALPHA),
+                                        strict=True):
         rows[i][f"{metric} vs oat (Holm 5 %)"] = (
             ("better" if (rows[i][f"{metric} vs oat"] > 0) == (directions[metric] == "maximize")
              else "worse") if rejected else "no detectable difference")
@@ -432,18 +459,20 @@ def _setup(bench: BenchmarkSpec) -> str:
     return (f"Samplers {', '.join(bench.samplers)}{skipped} × {bench.seeds} seeds (oat is "
             f"deterministic: one study stands for every seed) on study {bench.study}: "
             f"{len(p.suite.envs)} environments × {p.suite.draws} draws, T = {p.suite.iterations} "
-            f"({p.runs_per_trial} runs a trial). At each checkpoint ({', '.join(map(str, bench.checkpoints))} "
-            f"complete trials, baselines included) the study's race picks (at most "
-            f"{c.candidates} candidates + {len(p.baselines)} baselines, {c.blocks} blocks of "
-            f"{c.block} draws from {CONFIRM_FIRST_DRAW}: at most {bench.race_cap} runs) and the pick "
-            f"is tested on {bench.holdout_draws} held-out draws from {HOLDOUT_FIRST_DRAW} against "
+            f"({p.runs_per_trial} runs a trial). At each checkpoint "
+            f"({', '.join(map(str, bench.checkpoints))} complete trials, baselines included) the "
+            f"study's race picks (at most {c.candidates} candidates + {len(p.baselines)} "
+            f"baselines, {c.blocks} blocks of {c.block} draws from {CONFIRM_FIRST_DRAW}: at most "
+            f"{bench.race_cap} runs) and the pick is tested on {bench.holdout_draws} held-out "
+            f"draws from {HOLDOUT_FIRST_DRAW} against "
             f"paper-final. Budget = search runs + the race's cap, the same for every sampler.")
 
 
 def _sections(bench: BenchmarkSpec, result: BenchmarkResult, seconds: float) -> list[Section]:
     last = result.table[result.table.checkpoint == bench.checkpoints[-1]]
     setup = Section("setup", "Setup").text(_setup(bench)).text(
-        f"This run took {seconds:.0f} s (studies already stored are read, not run again).", note=True)
+        f"This run took {seconds:.0f} s (studies already stored are read, not run again).",
+        note=True)
     curves = (Section("budget", "Held-out value of the pick against budget")
               .image("budget.png", "Held-out MH and MWG of each sampler's pick against budget")
               .text("Median over seeds (line) and interquartile band; the dashed line is "

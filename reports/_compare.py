@@ -54,7 +54,7 @@ class Comparison:
 def labels(names: Sequence[str], wheres: Sequence[str]) -> list[str]:
     """Study names, with the storage added where a name appears twice."""
     return [name if list(names).count(name) == 1 else f"{name} [{where}]"
-            for name, where in zip(names, wheres)]
+            for name, where in zip(names, wheres, strict=True)]
 
 
 def compare(entries: Sequence[Entry], *, draws: int = DEFAULT_DRAWS,
@@ -94,17 +94,18 @@ def study_row(entry: Entry, chosen: FrozenTrial, check: Validation) -> dict[str,
                                                           for t in trials if t.duration),
         "pick": chosen.number,
         "chosen by": ("race" if confirmed else "selection rule (unconfirmed)"),
-        "confident": pick.confident if confirmed else None,
+        "confident": pick.confident if confirmed and pick is not None else None,
     }
-    for name, value in zip(metric_names(study), chosen.values):
+    for name, value in zip(metric_names(study), chosen.values, strict=True):
         row[f"search {name}"] = value
     diff = check.differences.set_index("metric")
     for o in spec.objectives:
         d = diff.loc[o.metric]
-        row.update({f"held-out {o.metric}": d["chosen"], f"paper-final {o.metric}": d["paper-final"],
+        row.update({f"held-out {o.metric}": d["chosen"],
+                    f"paper-final {o.metric}": d["paper-final"],
                     f"{o.metric} diff": d["difference"], f"{o.metric} 95% low": d["ci95_low"],
                     f"{o.metric} 95% high": d["ci95_high"], f"{o.metric} verdict": d["verdict"]})
-    rates = check.death_rates.set_index("set").loc["chosen"]
+    rates = check.death_rates.set_index("set").loc["chosen"].to_dict()
     row.update({"held-out deaths": int(rates["deaths"]), "runs": int(rates["runs"]),
                 "death rate": rates["death rate"], "rate 95% low": rates["rate 95% low"],
                 "rate 95% high": rates["rate 95% high"]})
@@ -122,7 +123,8 @@ def history(study: optuna.Study) -> pd.DataFrame:
     """Per objective, each complete trial's value and the best feasible value so far."""
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     frames = []
-    for i, (name, direction) in enumerate(zip(metric_names(study), study.directions)):
+    for i, (name, direction) in enumerate(zip(metric_names(study), study.directions,
+                                              strict=True)):
         values = np.array([t.values[i] for t in complete], dtype=float)
         ok = np.array([feasible(t) for t in complete])
         better = np.fmax if direction == StudyDirection.MAXIMIZE else np.fmin

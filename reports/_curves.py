@@ -13,7 +13,7 @@ from tuning import StudySpec
 
 def record_series(spec: StudySpec, params: Params) -> list[tuple[np.ndarray, np.ndarray]]:
     """(happiness, WG) series of every run of the study's suite (same seeds as its trials)."""
-    return [(r.series.happiness, r.series.wg)
+    return [(r.recorded.happiness, r.recorded.wg)
             for _, _, r in suite_runs(params, iterations=spec.suite.iterations,
                                       draws=spec.suite.draws, seed=spec.suite.seed,
                                       envs=spec.suite.envs, record=True)]

@@ -4,6 +4,7 @@ or re-runs a trial; `_plots` draws what these return)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import warnings
 
 import optuna
@@ -16,8 +17,18 @@ from reports._hypervolume import hypervolume_history
 from reports._paper import published_table
 from reports._selection import rule_text
 from reports._tables import paper_table
-from tuning import (StudySpec, baseline_name, evaluate, fail_reason, feasible, metric_names,
-                    runs_frame, summary, trial_with_params, wall_time)
+from tuning import (
+    StudySpec,
+    baseline_name,
+    evaluate,
+    fail_reason,
+    feasible,
+    metric_names,
+    runs_frame,
+    summary,
+    trial_with_params,
+    wall_time,
+)
 
 PAPER_SETS = ("initial", "paper-final")
 
@@ -82,7 +93,7 @@ def paper_runs(study: optuna.Study, spec: StudySpec, preset: str) -> pd.DataFram
 
 def environment_tables(study: optuna.Study, spec: StudySpec,
                        chosen: FrozenTrial) -> dict[str, pd.DataFrame]:
-    """Per-environment tables in the paper's layout: chosen, the paper's sets, the paper's numbers."""
+    """Per-environment tables in the paper's layout: chosen, the paper's sets and their numbers."""
     tables = {"chosen": paper_table(runs_frame(chosen))}
     for preset in PAPER_SETS:
         tables[preset] = paper_table(paper_runs(study, spec, preset))
@@ -128,7 +139,7 @@ def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
 def objectives(study: optuna.Study) -> list[tuple[str, str]]:
     """(name, "maximize" or "minimize") of each objective, in order."""
     return [(name, "maximize" if d == StudyDirection.MAXIMIZE else "minimize")
-            for name, d in zip(metric_names(study), study.directions)]
+            for name, d in zip(metric_names(study), study.directions, strict=True)]
 
 
 def pareto_points(study: optuna.Study, chosen: FrozenTrial,
@@ -138,7 +149,7 @@ def pareto_points(study: optuna.Study, chosen: FrozenTrial,
     names = metric_names(study)
     front = {t.number for t in study.best_trials}
     baseline_of = {t.number: name for name, t in baselines.items()}
-    rows = [{"number": t.number, **dict(zip(names, t.values)), "feasible": feasible(t),
+    rows = [{"number": t.number, **dict(zip(names, t.values, strict=True)), "feasible": feasible(t),
              "front": t.number in front, "chosen": t.number == chosen.number,
              "baseline": baseline_of.get(t.number)}
             for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
@@ -171,9 +182,13 @@ def importance_data(study: optuna.Study) -> pd.DataFrame:
     assumes lower is better)."""
     columns = {}
     for i, (name, direction) in enumerate(objectives(study)):
-        sign = -1.0 if direction == "maximize" else 1.0
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             columns[name] = optuna.importance.get_param_importances(
-                study, target=lambda t, i=i, sign=sign: sign * t.values[i])
+                study, target=functools.partial(_lower_is_better, i, direction == "maximize"))
     return pd.DataFrame(columns).fillna(0.0)
+
+
+def _lower_is_better(i: int, maximize: bool, trial: FrozenTrial) -> float:
+    """Objective i of `trial`, negated where larger is better."""
+    return -trial.values[i] if maximize else trial.values[i]

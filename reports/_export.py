@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
@@ -23,11 +23,11 @@ def export_document(study: optuna.Study, trial: FrozenTrial) -> str:
     provenance = {
         "study": study.study_name,
         "trial": trial.number,
-        "values": {name: float(v) for name, v in zip(names, trial.values)},
+        "values": {name: float(v) for name, v in zip(names, trial.values, strict=True)},
         "constraints": {k: float(v) for k, v in trial.constraints.items()},
         "fingerprint": stored_fingerprint(study.user_attrs),
         "confirmed": _confirmation(study, trial),
-        "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "date": datetime.now(UTC).isoformat(timespec="seconds"),
         "gw_tune": metadata.version("gw-tune"),
     }
     header = (f"{HEADER} study {study.study_name}, trial {trial.number}.\n"

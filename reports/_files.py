@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pandas as pd
+from matplotlib.figure import Figure
 
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 """Cells starting with these are formulas to a spreadsheet (CSV injection)."""
@@ -58,14 +59,15 @@ class OutputDir:
     what was written, in order."""
 
     def __init__(self, path: Path, dpi: int = 110) -> None:
-        self.path, self.dpi, self.files = path, dpi, []
+        self.path, self.dpi = path, dpi
+        self.files: list[str] = []
         path.mkdir(parents=True, exist_ok=True)
 
     def csv(self, frame: pd.DataFrame, name: str) -> None:
         write_with(self.path / name, lambda tmp: spreadsheet_safe(frame).to_csv(tmp, index=False))
         self.files.append(name)
 
-    def png(self, fig, name: str) -> None:
+    def png(self, fig: Figure, name: str) -> None:
         write_with(self.path / name, lambda tmp: fig.savefig(tmp, dpi=self.dpi, format="png"))
         self.files.append(name)
 

@@ -1,10 +1,12 @@
-"""The report's one static page: no scripts, no network, images beside it, readable at laptop width."""
+"""The report's one static page: no scripts, no network, images beside it, readable at laptop
+width."""
 
 from __future__ import annotations
 
 import dataclasses
 import html
 from collections.abc import Callable
+from typing import Any
 
 import pandas as pd
 
@@ -24,7 +26,8 @@ table.data th, table.data td { padding: .2rem .55rem; border-bottom: 1px solid #
 table.data th { background: #f2f2f2; position: sticky; top: 0; }
 table.data td:first-child, table.data th:first-child { text-align: left; }
 table.data tr.chosen td { background: #fde0dd; font-weight: 600; }
-table.kv td, table.kv th { text-align: left; white-space: normal; } table.kv td:first-child { width: 9rem; }
+table.kv td, table.kv th { text-align: left; white-space: normal; }
+table.kv td:first-child { width: 9rem; }
 .grid { display: grid; grid-template-columns: repeat(auto-fit, minmax(480px, 1fr)); gap: 0 1.5rem; }
 """
 
@@ -43,7 +46,7 @@ class Section:
         self.parts.append(f'<img src="{html.escape(src)}" alt="{html.escape(alt)}">')
         return self
 
-    def table(self, frame: pd.DataFrame, table_id: str, **options) -> Section:
+    def table(self, frame: pd.DataFrame, table_id: str, **options: Any) -> Section:
         self.parts.append(table_html(frame, table_id, **options))
         return self
 
@@ -65,7 +68,7 @@ def table_html(frame: pd.DataFrame, table_id: str, *, caption: str | None = None
     cell = _formatter(digits)
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in frame.columns)
     rows = []
-    for chosen, values in zip(marked, frame.itertuples(index=False, name=None)):
+    for chosen, values in zip(marked, frame.itertuples(index=False, name=None), strict=True):
         cells = "".join(f"<td>{html.escape(cell(v))}</td>" for v in values)
         rows.append(f'<tr class="chosen">{cells}</tr>' if chosen else f"<tr>{cells}</tr>")
     classes = "data kv" if key_value else "data"

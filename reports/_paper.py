@@ -9,7 +9,8 @@ import pandas as pd
 from agent import METRICS
 from reports._tables import paper_table
 
-PUBLISHED = {"initial": ("initial_param_eval", 100), "paper-final": ("results_final_parameters", 500)}
+PUBLISHED = {"initial": ("initial_param_eval", 100),
+             "paper-final": ("results_final_parameters", 500)}
 """Preset → (table in paper_tables.csv, its T)."""
 
 

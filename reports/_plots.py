@@ -28,7 +28,8 @@ def pareto_figure(points: pd.DataFrame, objectives: list[tuple[str, str]], title
     fig = Figure(figsize=(WIDTH, 5.5), layout="constrained")
     ax = fig.add_subplot()
     if len(objectives) < 2:
-        ax.text(0.5, 0.5, "single-objective study: no Pareto front", ha="center", transform=ax.transAxes)
+        ax.text(0.5, 0.5, "single-objective study: no Pareto front", ha="center",
+                transform=ax.transAxes)
         return fig
     (y, y_direction), (x, x_direction) = objectives[:2]
     for ok, style in ((False, dict(marker="x", color="#bbbbbb", label="infeasible")),
@@ -62,7 +63,7 @@ def history_figure(history: History, objectives: list[tuple[str, str]]) -> Figur
     fig = Figure(figsize=(WIDTH, 2.6 * rows), layout="constrained")
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
     ok, bad = trials[trials["feasible"]], trials[~trials["feasible"]]
-    for ax, (name, direction) in zip(axes, objectives):
+    for ax, (name, direction) in zip(axes, objectives, strict=False):
         ax.scatter(bad["number"], bad[name], s=10, color="#cccccc", label="infeasible")
         ax.scatter(ok["number"], ok[name], s=12, color="#3182bd", label="feasible")
         ax.step(ok["number"], ok[f"best {name}"], where="post", color="#d62728",
@@ -97,7 +98,7 @@ def curves_figure(curves: dict[str, pd.DataFrame]) -> Figure:
     axes = fig.subplots(3, 1, sharex=True, height_ratios=[3, 3, 1.4])
     for name, frame in curves.items():
         colour = SET_COLOURS.get(name, None)
-        for ax, key in zip(axes[:2], ("h", "wg")):
+        for ax, key in zip(axes[:2], ("h", "wg"), strict=True):
             ax.plot(frame["t"], frame[f"{key}_mean"], color=colour, label=name)
             ax.fill_between(frame["t"], frame[f"{key}_q25"], frame[f"{key}_q75"], color=colour,
                             alpha=0.15)
@@ -151,7 +152,8 @@ def confirmation_figure(table: pd.DataFrame, names: list[str]) -> Figure:
                     arrowprops=dict(arrowstyle="->", color=colour, alpha=0.7, linewidth=1.2))
         ax.scatter(*start, s=30, facecolor="none", edgecolor=colour)
         ax.scatter(*end, s=60 if row["pick"] else 30, color=colour,
-                   marker="*" if row["pick"] else ("s" if "baseline" in str(row["origin"]) else "o"),
+                   marker="*" if row["pick"] else
+                   ("s" if "baseline" in str(row["origin"]) else "o"),
                    edgecolor="black" if row["pick"] else None, zorder=5)
         if row["pick"] or "baseline" in str(row["origin"]):
             ax.annotate(f"trial {row['trial']}" + (" (pick)" if row["pick"] else
@@ -176,9 +178,10 @@ def comparison_history_figure(history: pd.DataFrame, directions: dict[str, str])
     fig = Figure(figsize=(WIDTH, 3.0 * len(metrics)), layout="constrained")
     axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
     colours = _study_colours(list(dict.fromkeys(history["study"])))
-    for ax, metric in zip(axes, metrics):
+    for ax, metric in zip(axes, metrics, strict=True):
         for name, frame in history[history.metric == metric].groupby("study", sort=False):
-            ax.step(frame["complete"], frame["best"], where="post", color=colours[name], label=name)
+            ax.step(frame["complete"], frame["best"], where="post", color=colours[str(name)],
+                    label=name)
         arrow = "higher is better" if directions[metric] == "maximize" else "lower is better"
         ax.set_ylabel(metric)
         ax.set_title(f"Best feasible {metric} so far, on each study's search draws ({arrow})",
@@ -195,7 +198,7 @@ def comparison_differences_figure(table: pd.DataFrame, metrics: list[str]) -> Fi
     axes = fig.subplots(1, len(metrics), squeeze=False)[0]
     colours = _study_colours(list(table["study"]))
     y = np.arange(len(table))[::-1]
-    for ax, metric in zip(axes, metrics):
+    for ax, metric in zip(axes, metrics, strict=True):
         diff = table[f"{metric} diff"].to_numpy(dtype=float)
         low = diff - table[f"{metric} 95% low"].to_numpy(dtype=float)
         high = table[f"{metric} 95% high"].to_numpy(dtype=float) - diff
@@ -218,14 +221,15 @@ def benchmark_budget_figure(picks: pd.DataFrame, directions: dict[str, str],
     fig = Figure(figsize=(WIDTH, 3.2 * len(metrics)), layout="constrained")
     axes = fig.subplots(len(metrics), 1, sharex=True, squeeze=False)[:, 0]
     colours = _study_colours(list(dict.fromkeys(picks["sampler"])))
-    budgets = sorted(set(zip(picks["budget runs"], picks["checkpoint"])))
-    for ax, metric in zip(axes, metrics):
+    budgets = sorted(set(zip(picks["budget runs"], picks["checkpoint"], strict=True)))
+    for ax, metric in zip(axes, metrics, strict=True):
         column = f"held-out {metric}"
         for sampler, frame in picks.groupby("sampler", sort=False):
-            stats = frame.groupby("budget runs")[column].quantile([0.25, 0.5, 0.75]).unstack()
-            ax.plot(stats.index, stats[0.5], marker="o", color=colours[sampler], label=sampler)
-            ax.fill_between(stats.index, stats[0.25], stats[0.75], color=colours[sampler],
-                            alpha=0.15)
+            stats = (frame.groupby("budget runs")[column].quantile(np.array([0.25, 0.5, 0.75]))
+                     .unstack())
+            colour = colours[str(sampler)]
+            ax.plot(stats.index, stats[0.5], marker="o", color=colour, label=sampler)
+            ax.fill_between(stats.index, stats[0.25], stats[0.75], color=colour, alpha=0.15)
         if metric in paper_final:
             ax.axhline(paper_final[metric], color="#333333", linestyle="--", linewidth=1,
                        label="paper-final")
@@ -246,7 +250,7 @@ def benchmark_gap_figure(picks: pd.DataFrame, directions: dict[str, str]) -> Fig
     axes = fig.subplots(len(metrics), 1, squeeze=False)[:, 0]
     samplers = list(dict.fromkeys(picks["sampler"]))
     colours = _study_colours(samplers)
-    for ax, metric in zip(axes, metrics):
+    for ax, metric in zip(axes, metrics, strict=True):
         for x, sampler in enumerate(samplers):
             gaps = picks.loc[picks.sampler == sampler, f"{metric} gap"].to_numpy(dtype=float)
             jitter = np.linspace(-0.15, 0.15, len(gaps)) if len(gaps) > 1 else np.zeros(1)
@@ -257,8 +261,8 @@ def benchmark_gap_figure(picks: pd.DataFrame, directions: dict[str, str]) -> Fig
         ax.set_xticks(range(len(samplers)), samplers)
         better = "higher" if directions[metric] == "maximize" else "lower"
         ax.set_ylabel(f"{metric}: search − held-out")
+        optimism = "> 0" if better == "higher" else "< 0"
         ax.set_title(f"{metric} on the search draws minus on the held-out draws (every pick; "
-                     f"{better} is better, so {'> 0' if better == 'higher' else '< 0'} is optimism)",
-                     fontsize=10)
+                     f"{better} is better, so {optimism} is optimism)", fontsize=10)
         ax.grid(alpha=0.3, axis="y")
     return fig

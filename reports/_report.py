@@ -11,19 +11,36 @@ import pandas as pd
 from matplotlib.figure import Figure
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import make_environment, simulate
+from agent import Params, make_environment, simulate
 from reports import _plots as plots
 from reports._ablation_page import report_part as ablation_part
 from reports._curves import alive_average, record_series
-from reports._data import (PAPER_SETS, environment_tables, history_data, importance_data,
-                           objectives, paper_set, pareto_points, pareto_table, summary_table,
-                           trials_table)
+from reports._data import (
+    PAPER_SETS,
+    environment_tables,
+    history_data,
+    importance_data,
+    objectives,
+    paper_set,
+    pareto_points,
+    pareto_table,
+    summary_table,
+    trials_table,
+)
 from reports._files import spreadsheet_safe, write_text, write_with
 from reports._html import Section, page, table_html
 from reports._selection import choice_text
 from reports._validate import DEFAULT_DRAWS, Validation, validate
-from tuning import (StudySpec, baseline_trials, load_race, metric_names, race_table, stored_pick,
-                    trial_params)
+from tuning import (
+    Race,
+    StudySpec,
+    baseline_trials,
+    load_race,
+    metric_names,
+    race_table,
+    stored_pick,
+    trial_params,
+)
 
 DPI = 110
 
@@ -73,8 +90,8 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
         csv(race_frame, "confirmation.csv")
 
     log("drawing the figures")
-    label = ("confirmed pick" if pick is not None and pick.trial == chosen.number and trial_override is None
-             else "chosen")
+    confirmed = pick is not None and pick.trial == chosen.number and trial_override is None
+    label = "confirmed pick" if confirmed else "chosen"
     complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
     png(plots.pareto_figure(pareto_points(study, chosen, baselines), objectives(study),
                             f"Study {study.study_name}: {complete} complete trials", label),
@@ -94,8 +111,9 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     png(plots.curves_figure(curves), "curves.png")
     env = make_environment(spec.suite.envs[0], seed=spec.suite.seed, draw=0)
     run = simulate(env, chosen_params, seed=env.agent_seed, record=True)
-    png(plots.path_figure(env, run.series.position,
-                          f"{env.name}, draw 0: chosen agent's path (NI {run.NI}, MH {run.MH:.2f})"),
+    png(plots.path_figure(env, run.recorded.position,
+                          f"{env.name}, draw 0: chosen agent's path "
+                          f"(NI {run.NI}, MH {run.MH:.2f})"),
         "path.png")
 
     log(f"testing on {validation_draws} held-out draws")
@@ -112,7 +130,8 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     sections = _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_env,
                          importances is not None, check, names, chosen_params)
     sections.insert(2, _confirmation_section(spec, race, race_frame))
-    after_validation = next(n for n, section in enumerate(sections) if section.id == "validation") + 1
+    after_validation = next(n for n, section in enumerate(sections)
+                            if section.id == "validation") + 1
     sections.insert(after_validation, ablation.section)
     write_text(out / "index.html", page(f"gw-tune report: study {study.study_name}",
                                         spec.description, sections))
@@ -120,12 +139,14 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     return Report(out, files, chosen, notes)
 
 
-def _confirmation_section(spec: StudySpec, race, frame: pd.DataFrame | None) -> Section:
+def _confirmation_section(spec: StudySpec, race: Race | None,
+                          frame: pd.DataFrame | None) -> Section:
     section = Section("confirmation", "Confirmation")
     if race is None or frame is None:
         return section.text("No confirmation race has run on this study (it was run with "
                             "--no-confirm, or stopped before): the chosen trial is the search's, "
-                            "measured on the search draws only. gw-tune confirm --study NAME runs it.")
+                            "measured on the search draws only. gw-tune confirm --study NAME runs "
+                            "it.")
     c = race.settings
     limits = ", ".join(f"{k} {v:g}" for k, v in spec.constraints.items()) or "none"
     return (section
@@ -134,12 +155,13 @@ def _confirmation_section(spec: StudySpec, race, frame: pd.DataFrame | None) -> 
                   f"{c.block} fresh draws (numbered from 100000), every candidate on the same "
                   f"worlds and agent seeds. Score: how confidently a candidate beats the reference "
                   f"({c.reference or 'the field average'}) in its worst objective (the smallest "
-                  f"paired t statistic). After each block a candidate is dropped when its death rate "
-                  f"is confidently above the limit (exact binomial test) or when the leader is "
-                  f"nowhere worse and significantly better in an objective (paired t-test); each "
-                  f"of the two is a Holm family at {1 - c.confidence:.2g} over that block. "
-                  f"Constraints ({limits}) count as met when the one-sided {100 * c.confidence:g} % "
-                  f"Clopper–Pearson upper bound of the pooled death rate is within the limit.")
+                  f"paired t statistic). After each block a candidate is dropped when its death "
+                  f"rate is confidently above the limit (exact binomial test) or when the leader "
+                  f"is nowhere worse and significantly better in an objective (paired t-test); "
+                  f"each of the two is a Holm family at {1 - c.confidence:.2g} over that block. "
+                  f"Constraints ({limits}) count as met when the one-sided "
+                  f"{100 * c.confidence:g} % Clopper–Pearson upper bound of the pooled death rate "
+                  f"is within the limit.")
             .image("confirmation.png", "Each candidate's move from its search values to its "
                                        "confirmed means")
             .table(frame, "t-confirmation", caption="Candidates (the pick highlighted)",
@@ -149,7 +171,8 @@ def _confirmation_section(spec: StudySpec, race, frame: pd.DataFrame | None) -> 
 def _importances(study: optuna.Study, notes: list[str]) -> pd.DataFrame | None:
     complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     if len(complete) < 3 or not complete[0].params:
-        notes.append("parameter importances need at least 3 complete trials with searched parameters")
+        notes.append("parameter importances need at least 3 complete trials with searched "
+                     "parameters")
         return None
     try:
         return importance_data(study)
@@ -160,13 +183,16 @@ def _importances(study: optuna.Study, notes: list[str]) -> pd.DataFrame | None:
 
 def _constraint_text(spec: StudySpec, trial: FrozenTrial) -> str:
     """"deaths 5 (limit 8)": the aggregate is the stored constraint value plus its limit."""
-    return ", ".join(f"{k} {v + spec.constraints.get(k, 0.0):g} (limit {spec.constraints.get(k, 0.0):g})"
+    limits = {k: spec.constraints.get(k, 0.0) for k in trial.constraints}
+    return ", ".join(f"{k} {v + limits[k]:g} (limit {limits[k]:g})"
                      for k, v in trial.constraints.items()) or "none"
 
 
-def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_env, has_importances,
-              check: Validation, names, chosen_params) -> list[Section]:
-    values = ", ".join(f"{n} {v:.4f}" for n, v in zip(names, chosen.values))
+def _sections(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, trial_override: int | None,
+              summary: pd.DataFrame, trials: pd.DataFrame, pareto: pd.DataFrame,
+              by_env: dict[str, pd.DataFrame], has_importances: bool, check: Validation,
+              names: list[str], chosen_params: Params) -> list[Section]:
+    values = ", ".join(f"{n} {v:.4f}" for n, v in zip(names, chosen.values, strict=True))
     params = pd.DataFrame({"parameter": list(chosen_params.to_dict()),
                            "value": [f"{v:.4g}" if isinstance(v, float) else str(v)
                                      for v in chosen_params.to_dict().values()]})
@@ -175,7 +201,8 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
                   ("initial", "The paper's initial set, same draws"),
                   ("published paper-final", "The paper's published final table (one draw)"),
                   ("published initial", "The paper's published initial table (one draw, T = 100)")]
-    env_grid = "".join(f"<div>{table_html(by_env[key], 't-env-' + key.replace(' ', '-'), caption=caption, digits=3)}</div>"
+    env_grid = "".join("<div>" + table_html(by_env[key], "t-env-" + key.replace(" ", "-"),
+                                            caption=caption, digits=3) + "</div>"
                        for key, caption in env_tables)
     diff = check.differences
     return [
@@ -185,40 +212,43 @@ def _sections(study, spec, chosen, trial_override, summary, trials, pareto, by_e
               f"{values}; constraints: {_constraint_text(spec, chosen)}.")
         .table(params, "t-chosen-params", digits=4),
         Section("pareto", "Pareto front")
-        .image("pareto.png", "Pareto front: feasible and infeasible trials, the front, the chosen trial "
-                             "and the paper's sets")
-        .text("Each point is a complete trial. Grey crosses break a constraint; the dark line joins the "
-              "feasible Pareto set (best_trials); squares are the baseline trials: the paper's values of "
-              "the searched parameters in the study's world.", note=True)
+        .image("pareto.png", "Pareto front: feasible and infeasible trials, the front, the chosen "
+                             "trial and the paper's sets")
+        .text("Each point is a complete trial. Grey crosses break a constraint; the dark line "
+              "joins the feasible Pareto set (best_trials); squares are the baseline trials: the "
+              "paper's values of the searched parameters in the study's world.", note=True)
         .table(pareto, "t-pareto", caption="Feasible Pareto set (chosen row highlighted)",
                mark="chosen"),
         Section("environments", "Per environment")
         .text(f"Means over the study's {spec.suite.draws} draws (seed {spec.suite.seed}, T = "
-              f"{spec.suite.iterations}) in the paper's layout; deaths counts runs. The paper's sets run "
-              "with all their values (initial: fatigue 0.1, thresholds 2/3/4) on the same draws, seeds "
-              "and T. The published tables are the paper's single draw.", note=True)
+              f"{spec.suite.iterations}) in the paper's layout; deaths counts runs. The paper's "
+              "sets run with all their values (initial: fatigue 0.1, thresholds 2/3/4) on the "
+              "same draws, seeds and T. The published tables are the paper's single draw.",
+              note=True)
         .raw(f'<div class="grid">{env_grid}</div>'),
         Section("validation", "Held-out test")
         .text(check.sentence)
-        .text(f"Held-out draws {check.draws[0]}–{check.draws[-1]} of seed {check.seed}, used by neither "
-              f"the search nor the confirmation race. The pre-stated test, for each objective: a "
-              f"two-sided paired t-test of chosen − paper-final over the {len(check.draws)} per-draw "
-              f"means at 95 %; better in every objective is an intersection–union claim, so each "
-              f"test at 5 % keeps it at 5 %. Death rates with exact (Clopper–Pearson) 95 % intervals.",
-              note=True)
+        .text(f"Held-out draws {check.draws[0]}–{check.draws[-1]} of seed {check.seed}, used by "
+              f"neither the search nor the confirmation race. The pre-stated test, for each "
+              f"objective: a two-sided paired t-test of chosen − paper-final over the "
+              f"{len(check.draws)} per-draw means at 95 %; better in every objective is an "
+              f"intersection–union claim, so each test at 5 % keeps it at 5 %. Death rates with "
+              f"exact (Clopper–Pearson) 95 % intervals.", note=True)
         .table(diff, "t-validation-differences", caption="chosen − paper-final")
         .table(check.death_rates, "t-validation-deaths", caption="Death rates")
         .table(check.per_draw, "t-validation-per-draw", caption="Per draw"),
         Section("history", "History")
         .image("history.png", "Objective values per trial and hypervolume of the feasible front")
-        .text("Dots: each trial's value; red steps: the best feasible value so far; green: hypervolume "
-              "of the feasible front (objectives turned into minimisation, reference = worst feasible "
-              "values).", note=True),
+        .text("Dots: each trial's value; red steps: the best feasible value so far; green: "
+              "hypervolume of the feasible front (objectives turned into minimisation, reference = "
+              "worst feasible values).", note=True),
         Section("importances", "Parameter importances")
-        .raw('<img src="importances.png" alt="Parameter importances per objective">' if has_importances
+        .raw('<img src="importances.png" alt="Parameter importances per objective">'
+             if has_importances
              else '<p class="note">Not enough trials to compute importances.</p>'),
         Section("curves", "Happiness and weighted goodness over time")
-        .image("curves.png", "Happiness and weighted goodness over iterations, chosen vs the paper's sets")
+        .image("curves.png", "Happiness and weighted goodness over iterations, chosen vs the "
+                             "paper's sets")
         .text("Averaged over the agents alive at each iteration (docs/model.md [A21]), over the "
               "study's environments and draws; the band spans the 25th to 75th percentile; the "
               "bottom panel shows the share still alive.", note=True),

@@ -1,5 +1,5 @@
-"""Choosing one trial: the confirmation race's pick, else the study's rule on the feasible Pareto set
-(a study whose race was skipped), or a trial by number."""
+"""Choosing one trial: the confirmation race's pick, else the study's rule on the feasible Pareto
+set (a study whose race was skipped), or a trial by number."""
 
 from __future__ import annotations
 
@@ -34,8 +34,9 @@ def choose(study: optuna.Study, selection: SelectionSpec, trial: int | None = No
         return _by_number(study, pick.trial)
     front = study.best_trials
     if not front:
-        raise NoFeasibleTrial(f"study `{study.study_name}` has no feasible trial: no COMPLETE trial "
-                              f"meets its constraints; run more trials or relax `constraints`")
+        raise NoFeasibleTrial(f"study `{study.study_name}` has no feasible trial: no COMPLETE "
+                              f"trial meets its constraints; run more trials or relax "
+                              f"`constraints`")
     signs = [_sign(d) for d in study.directions]
     return rule(selection, len(signs)).pick(front, signs, selection)
 
@@ -61,7 +62,8 @@ def _best_text(objectives: list[tuple[str, str]], _: SelectionSpec) -> str:
     return f"the feasible trial with the {_most(direction)} {metric} (a single objective)"
 
 
-def _mh_margin(front: list[FrozenTrial], signs: list[float], selection: SelectionSpec) -> FrozenTrial:
+def _mh_margin(front: list[FrozenTrial], signs: list[float],
+               selection: SelectionSpec) -> FrozenTrial:
     best = max(signs[0] * t.values[0] for t in front)
     near = [t for t in front if signs[0] * t.values[0] >= best - selection.margin]
     return max(near, key=lambda t: (signs[1] * t.values[1], signs[0] * t.values[0], -t.number))
@@ -79,8 +81,8 @@ def _knee(front: list[FrozenTrial], signs: list[float], _: SelectionSpec) -> Fro
         values = [sign * t.values[i] for t in front]
         lo, hi = min(values), max(values)
         scaled.append([(hi - v) / (hi - lo) if hi > lo else 0.0 for v in values])
-    distance = [math.hypot(*point) for point in zip(*scaled)]
-    return min(zip(distance, [t.number for t in front], front))[2]
+    distance = [math.hypot(*point) for point in zip(*scaled, strict=True)]
+    return min(zip(distance, [t.number for t in front], front, strict=True))[2]
 
 
 def _knee_text(objectives: list[tuple[str, str]], _: SelectionSpec) -> str:

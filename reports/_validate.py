@@ -10,6 +10,7 @@ come with exact (Clopper–Pearson) 95 % intervals.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import pandas as pd
 
@@ -73,7 +74,7 @@ def check_validation(spec: StudySpec, draws: int, seed: int | None = None) -> No
     check_options(spec.suite.envs, draws, spec.suite.seed if seed is None else seed)
 
 
-def _rate_row(name: str, deaths: int, runs: int) -> dict[str, object]:
+def _rate_row(name: str, deaths: int, runs: int) -> dict[str, Any]:
     low, high = rate_interval(deaths, runs, CONFIDENCE)
     return {"set": name, "deaths": deaths, "runs": runs, "death rate": deaths / runs,
             "rate 95% low": low, "rate 95% high": high}
@@ -90,8 +91,8 @@ def _paired(per_draw: pd.DataFrame, spec: StudySpec) -> pd.DataFrame:
         test = paired(a[column], b[column], CONFIDENCE)
         row = {"metric": column, "chosen": float(a[column].mean()),
                "paper-final": float(b[column].mean()), "difference": test.mean,
-               "sd": float((a[column] - b[column]).std()), "ci95_low": test.low, "ci95_high": test.high,
-               "p": test.p, "draws": test.n}
+               "sd": float((a[column] - b[column]).std()), "ci95_low": test.low,
+               "ci95_high": test.high, "p": test.p, "draws": test.n}
         if column in directions:
             row["objective"] = directions[column]
             row["verdict"] = _verdict(test.low, test.high, directions[column])
@@ -108,7 +109,7 @@ def _verdict(low: float, high: float, direction: str) -> str:
 
 
 def _sentence(differences: pd.DataFrame, spec: StudySpec, draws: int,
-              rates: list[dict[str, object]]) -> str:
+              rates: list[dict[str, Any]]) -> str:
     parts = []
     for o in spec.objectives:
         row = differences[differences.metric == o.metric]
@@ -119,7 +120,8 @@ def _sentence(differences: pd.DataFrame, spec: StudySpec, draws: int,
         what = f"{'higher' if r.difference > 0 else 'lower'} {o.metric}"
         said = (f"{what} ({verdict})" if verdict != "no detectable difference"
                 else f"no detectable difference in {o.metric}")
-        parts.append(f"{said}: {r.difference:+.3f}, 95 % CI {r.ci95_low:+.3f} to {r.ci95_high:+.3f}")
+        parts.append(f"{said}: {r.difference:+.3f}, 95 % CI {r.ci95_low:+.3f} to "
+                     f"{r.ci95_high:+.3f}")
     deaths = {row["set"]: row for row in rates}
     c, p = deaths["chosen"], deaths["paper-final"]
     return (f"On {draws} held-out draws the chosen set has " + "; ".join(parts)

@@ -78,8 +78,8 @@ def test_the_check_finds_each_kind_of_violation(source, problem):
 
 
 def test_the_check_allows_public_names_and_own_modules():
-    assert violations("reports", "x.py", "from tuning import feasible\nfrom reports._data import x\n"
-                                         "from agent import Params") == []
+    source = "from tuning import feasible\nfrom reports._data import x\nfrom agent import Params"
+    assert violations("reports", "x.py", source) == []
 
 
 SCHEMA = "tuning/_schema.py"
@@ -89,7 +89,8 @@ def attr_accesses(source: str) -> list[int]:
     """Lines that write a user attr, or read one by key, directly."""
     lines = []
     for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Attribute) and node.attr in ("set_user_attr", "set_trial_user_attr"):
+        writes = ("set_user_attr", "set_trial_user_attr")
+        if isinstance(node, ast.Attribute) and node.attr in writes:
             lines.append(node.lineno)
         target = node.value if isinstance(node, ast.Subscript) else (
             node.func.value if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
@@ -102,7 +103,9 @@ def attr_accesses(source: str) -> list[int]:
 def test_only_the_schema_module_reads_or_writes_user_attrs():
     """Every user attr a stored study holds is named, written and read in tuning/_schema.py."""
     bad = [f"{path.relative_to(ROOT)}:{line}" for package in LAYERS
-           for path in sorted((ROOT / package).rglob("*.py")) if str(path.relative_to(ROOT)) != SCHEMA
+           for path in sorted((ROOT / package).rglob("*.py"))
+           if str(path.relative_to(ROOT)) != SCHEMA
            for line in attr_accesses(path.read_text())]
     assert not bad, "user attrs accessed outside tuning/_schema.py: " + ", ".join(bad)
-    assert sorted(attr_accesses('t.set_user_attr("x", 1)\nt.user_attrs.get("x")\nt.user_attrs["y"]')) == [1, 2, 3]
+    sample = 't.set_user_attr("x", 1)\nt.user_attrs.get("x")\nt.user_attrs["y"]'
+    assert sorted(attr_accesses(sample)) == [1, 2, 3]

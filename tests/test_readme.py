@@ -16,7 +16,8 @@ README = (ROOT / "README.md").read_text()
 
 def fenced_commands() -> list[str]:
     blocks = re.findall(r"```bash\n(.*?)```", README, flags=re.S)
-    return [line.split("#")[0].strip() for block in blocks for line in block.splitlines() if line.strip()]
+    return [line.split("#")[0].strip()
+            for block in blocks for line in block.splitlines() if line.strip()]
 
 
 def test_quick_start_has_two_commands_and_ci_runs_the_test_one():
@@ -25,7 +26,8 @@ def test_quick_start_has_two_commands_and_ci_runs_the_test_one():
     assert "--study final --trials 200" in setup and "pip install" in setup
     assert "pytest" in tests
     ci = (ROOT / ".ci" / "run").read_text().splitlines()
-    assert tests.strip() in [line.strip() for line in ci], ".ci/run must run the README's test command"
+    assert tests.strip() in [line.strip() for line in ci], \
+        ".ci/run must run the README's test command"
 
 
 @pytest.mark.parametrize("line", [c for c in fenced_commands() if "gw-tune" in c])

@@ -10,15 +10,45 @@ from tuning._inspect import StudyNotFound, feasible, list_studies, load, metric_
 from tuning._limits import check_options
 from tuning._objective import aggregate, evaluate, make_objective
 from tuning._progress import Progress
-from tuning._run import (RunSummary, StudyMismatch, build_sampler, die_with_parent, prepare_study,
-                         run_study, trial_target)
-from tuning._schema import (NotAGwTuneStudy, Pick, aggregates, baseline_name, baseline_trial,
-                            baseline_trials, benchmark_record, fail_reason, runs_frame,
-                            stored_fingerprint, stored_pick, stored_spec, trial_params,
-                            trial_with_params, wall_time, write_benchmark_record)
-from tuning._spec import (CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, HOLDOUT_FIRST_DRAW, SAMPLERS,
-                          ConfigError, SelectionSpec, StudySpec, load_study, parse_study,
-                          resolve_study_path)
+from tuning._run import (
+                         RunSummary,
+                         StudyMismatch,
+                         build_sampler,
+                         die_with_parent,
+                         prepare_study,
+                         run_study,
+                         trial_target,
+)
+from tuning._schema import (
+                         NotAGwTuneStudy,
+                         Pick,
+                         aggregates,
+                         baseline_name,
+                         baseline_trial,
+                         baseline_trials,
+                         benchmark_record,
+                         fail_reason,
+                         runs_frame,
+                         stored_fingerprint,
+                         stored_pick,
+                         stored_spec,
+                         trial_params,
+                         trial_with_params,
+                         wall_time,
+                         write_benchmark_record,
+)
+from tuning._spec import (
+                         CONFIRM_FIRST_DRAW,
+                         DEATH_AGGREGATES,
+                         HOLDOUT_FIRST_DRAW,
+                         SAMPLERS,
+                         ConfigError,
+                         SelectionSpec,
+                         StudySpec,
+                         load_study,
+                         parse_study,
+                         resolve_study_path,
+)
 from tuning._stats import holm, holm_adjusted, paired, rate_bounds, rate_interval
 from tuning._storage import DEFAULT_STORAGE, describe, open_storage
 

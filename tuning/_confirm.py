@@ -1,4 +1,4 @@
-"""The confirmation race: re-measure the best search trials on fresh draws and keep the one that holds up.
+"""The confirmation race: re-measure the best search trials on fresh draws, keep the one that holds.
 
 A search trial's values are means over the same few draws every trial saw; the best of many such
 noisy means is biased upwards (the winner's curse). The race (irace's and F-Race's idea, with
@@ -213,13 +213,14 @@ def _eliminate(spec: StudySpec, race: Race, block: int) -> None:
     _update_scores(spec, race)
     contenders = [e for e in race.alive if e.trial != race.reference]
     broken = [_constraint_p(spec, e) for e in contenders]
-    for entry, (p, why), drop in zip(contenders, broken, holm([p for p, _ in broken], alpha)):
+    drops = holm([p for p, _ in broken], alpha)
+    for entry, (_, why), drop in zip(contenders, broken, drops, strict=True):
         if drop:
             entry.dropped_at, entry.reason = block, why
     leader = max(race.alive, key=lambda e: (e.score, -e.trial))
     others = [e for e in race.alive if e.trial not in (race.reference, leader.trial)]
     pvalues = [_dominated_p(spec, leader, e) for e in others]
-    for entry, drop in zip(others, holm(pvalues, alpha)):
+    for entry, drop in zip(others, holm(pvalues, alpha), strict=True):
         if drop:
             entry.dropped_at, entry.reason = block, f"dominated by trial {leader.trial}"
 
@@ -315,8 +316,8 @@ def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
     settings = spec.confirm if blocks is None else dataclasses.replace(spec.confirm, blocks=blocks)
     candidates, reference = select_candidates(study, spec)
     if not candidates:
-        raise NothingToConfirm(f"study `{study.study_name}` has nothing to confirm: no complete trial "
-                               f"that the search did not judge confidently over a constraint")
+        raise NothingToConfirm(f"study `{study.study_name}` has nothing to confirm: no complete "
+                               f"trial that the search did not judge confidently over a constraint")
     race_id = _race_id(candidates, reference, settings, spec)
     if schema.race_meta(study, race_id) is None:
         complete = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
@@ -338,7 +339,8 @@ def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
     return race, pick
 
 
-def _run_block(spec: StudySpec, study: optuna.Study, race: Race, log: Callable[[str], None]) -> None:
+def _run_block(spec: StudySpec, study: optuna.Study, race: Race,
+               log: Callable[[str], None]) -> None:
     number = race.blocks_run + 1
     first = CONFIRM_FIRST_DRAW + race.blocks_run * race.settings.block
     draws = range(first, first + race.settings.block)
@@ -352,18 +354,19 @@ def _run_block(spec: StudySpec, study: optuna.Study, race: Race, log: Callable[[
     schema.write_race_block(study, race.id, number, {"draws": [draws[0], draws[-1]], "runs": runs})
 
 
-def _block_runs(job: tuple[StudySpec, Params, int, int]) -> dict[str, list]:
+def _block_runs(job: tuple[StudySpec, Params, int, int]) -> dict[str, list[Any]]:
     """One candidate's runs on one block's draws (the environments are already built)."""
     spec, params, first, draws = job
     frame = run_suite(params, iterations=spec.suite.iterations, draws=draws, seed=spec.suite.seed,
                       envs=spec.suite.envs, first_draw=first)
-    return frame.to_dict(orient="list")
+    return {str(column): values for column, values in frame.to_dict(orient="list").items()}
 
 
 def _map(func: Callable[[Any], Any], jobs: list[Any]) -> list[Any]:
     """`func` over `jobs` on every core: forked processes share the built environments
     copy-on-write; results come back in the jobs' order, so the race stays deterministic."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+             else os.cpu_count() or 1)
     if cores < 2 or len(jobs) < 2:
         return [func(job) for job in jobs]
     context = multiprocessing.get_context("fork")
@@ -391,8 +394,8 @@ def race_table(spec: StudySpec, study: optuna.Study, race: Race) -> pd.DataFrame
     rows = []
     for e in race.entries:
         seen = schema.aggregates(trials[e.trial])
-        row: dict[str, Any] = {"trial": e.trial, "origin": e.candidate.origin,
-                               "pick": pick is not None and pick.race == race.id and pick.trial == e.trial,
+        picked = pick is not None and pick.race == race.id and pick.trial == e.trial
+        row: dict[str, Any] = {"trial": e.trial, "origin": e.candidate.origin, "pick": picked,
                                "status": f"dropped after block {e.dropped_at}: {e.reason}"
                                if e.dropped_at else "in at the end",
                                "draws": len(e.per_draw)}

@@ -35,7 +35,8 @@ def load(storage: optuna.storages.BaseStorage, name: str) -> optuna.Study:
     names = [printable(s.study_name) for s in storage.get_all_studies()]
     if name not in names:
         hint = did_you_mean(name, names)
-        where = f"; stored studies: {', '.join(sorted(names))}" if names else "; the storage holds no study"
+        where = (f"; stored studies: {', '.join(sorted(names))}" if names
+                 else "; the storage holds no study")
         raise StudyNotFound(f"no study named `{name}` in this storage{hint}{where}")
     return optuna.load_study(study_name=name, storage=storage)
 
@@ -63,7 +64,7 @@ def list_studies(storage: optuna.storages.BaseStorage) -> list[dict[str, Any]]:
 def trial_row(study: optuna.Study, trial: FrozenTrial) -> dict[str, Any]:
     names = metric_names(study)
     row: dict[str, Any] = {"trial": trial.number}
-    row.update({n: v for n, v in zip(names, trial.values or [])})
+    row.update({n: v for n, v in zip(names, trial.values or [], strict=False)})
     row.update({f"constraint:{k}": v for k, v in trial.constraints.items()})
     row["deaths"] = schema.aggregates(trial).get("deaths")
     row["baseline"] = schema.baseline_name(trial)

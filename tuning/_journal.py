@@ -14,7 +14,7 @@ import re
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 from optuna.storages.journal import JournalFileBackend
 from optuna.storages.journal._file import BaseJournalFileLock, get_lock_file
@@ -38,7 +38,8 @@ def warn(message: str) -> None:
 
 
 class GuardedJournalBackend(JournalFileBackend):
-    """`JournalFileBackend` that repairs a torn tail under the write lock and rolls back failed appends."""
+    """`JournalFileBackend` that repairs a torn tail under the write lock and rolls back failed
+    appends."""
 
     def __init__(self, file_path: str, lock_obj: BaseJournalFileLock, *, writable: bool = True,
                  on_repair: Callable[[str], None] = warn) -> None:
@@ -71,12 +72,12 @@ class GuardedJournalBackend(JournalFileBackend):
                 raise error from None
 
     def _repair_tail(self, *, parse_last: bool = True) -> int:
-        """Cut a torn last record (the lock is held, so no append is in progress); the file's end."""
+        """Cut a torn last record (the lock is held: no append is in progress); the file's end."""
         end, dropped = good_end(Path(self._file_path), parse_last=parse_last)
         if dropped:
             _truncate(self._file_path, end)
-            self._on_repair(f"{self._file_path}: cut off {describe_fragment(dropped)} at byte {end} "
-                            f"(left by a crash, a kill or a full disk during a write)")
+            self._on_repair(f"{self._file_path}: cut off {describe_fragment(dropped)} at byte "
+                            f"{end} (left by a crash, a kill or a full disk during a write)")
         return end
 
 
@@ -104,7 +105,7 @@ def good_end(path: Path, *, parse_last: bool = True) -> tuple[int, bytes]:
     return end, b""
 
 
-def _last_newline(f, before: int) -> int:
+def _last_newline(f: BinaryIO, before: int) -> int:
     """Offset of the last b"\\n" before `before`, or -1."""
     pos = before
     while pos > 0:
@@ -148,8 +149,9 @@ def locate_damage(path: Path) -> str:
                 json.loads(line)
             except ValueError:
                 return (f"{path}: record {number} is damaged (not valid JSON), with records after "
-                        f"it; gw-tune refuses to read or append to it. Keep a copy; the {number - 1} "
-                        f"records before it are intact (`head -n {number - 1}` gives them)")
+                        f"it; gw-tune refuses to read or append to it. Keep a copy; the "
+                        f"{number - 1} records before it are intact (`head -n {number - 1}` gives "
+                        f"them)")
     return f"{path}: cannot be read as an Optuna journal ({lines} lines)"
 
 

@@ -28,7 +28,8 @@ MEMORY_SHARE = 0.8
 """A suite whose environments would need more than this share of the memory available is refused."""
 
 Fail = Callable[[str, str], Exception]
-"""(key, rule) → the error to raise: a study file's names its file (`_spec`); options' the option."""
+"""(key, rule) → the error to raise: a study file's names the file (`_spec`), an option's the
+option (`option_error`)."""
 
 
 def option_error(key: str, rule: str) -> ConfigError:
@@ -50,7 +51,8 @@ def check_options(envs: Iterable[str], draws: int, seed: int) -> None:
     check_suite(envs, draws, seed, option_error, prefix="--")
 
 
-def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail, prefix: str = "suite.") -> None:
+def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail,
+                prefix: str = "suite.") -> None:
     """Names, draws, environment sizes and seed within their limits, and memory for the
     environments."""
     envs = list(envs)
@@ -62,7 +64,7 @@ def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail, prefix: 
             sizes.append(parse_name(env))
         except ValueError as exc:
             raise fail(f"{prefix}envs", str(exc)) from None
-    for env, (side, magnitudes) in zip(envs, sizes):
+    for env, (side, magnitudes) in zip(envs, sizes, strict=True):
         if side > MAX_SIDE or magnitudes > MAX_MAGNITUDES:
             raise fail(f"{prefix}envs", f"{env}: at most ES{MAX_SIDE}M{MAX_MAGNITUDES} "
                        f"(side <= {MAX_SIDE}, magnitudes <= {MAX_MAGNITUDES})")
@@ -129,6 +131,6 @@ def check_sampler_options(sampler: str, options: dict[str, Any], fail: Fail) -> 
             ok = False
         if not ok:
             kind = type(default).__name__ if default is not None else "a number"
+            counted = isinstance(default, int) and not isinstance(default, bool)
             raise fail(where, f"must be {kind} (as its default {default!r}), got {value!r}"
-                       + (" (0 to 1e9)" if isinstance(default, int) and not isinstance(default, bool)
-                          else ""))
+                       + (" (0 to 1e9)" if counted else ""))

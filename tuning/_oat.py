@@ -24,14 +24,21 @@ from typing import Any
 
 import numpy as np
 import optuna
-from optuna.distributions import (BaseDistribution, CategoricalDistribution, FloatDistribution,
-                                  IntDistribution)
+from optuna.distributions import (
+    BaseDistribution,
+    CategoricalDistribution,
+    FloatDistribution,
+    IntDistribution,
+)
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
-from tuning._spec import ParamSpec, StudySpec
 from tuning import _schema as schema
+from tuning._spec import ParamSpec, StudySpec
+
+Distribution = FloatDistribution | IntDistribution | CategoricalDistribution
+"""The distributions a study's search space holds (`distribution`)."""
 
 PAPER_ORDER: tuple[str, ...] = ("fatigue", "h0", "tau_r", "tau_c", "attentional_limit",
                                 "stm_capacity", "beta_s", "ltm_capacity", "beta_l", "lambda_l",
@@ -94,9 +101,8 @@ class Rule:
 
         top = max(up(i, self.primary) for i in pool)
         near = [i for i in pool if up(i, self.primary) >= top - self.tolerance]
-        if self.secondary is None:
-            return max(near, key=lambda i: (up(i, self.primary), -i))
-        return max(near, key=lambda i: (up(i, self.secondary), -i))
+        tiebreak = self.primary if self.secondary is None else self.secondary
+        return max(near, key=lambda i: (up(i, tiebreak), -i))
 
 
 def rule_for(spec: StudySpec, tolerance: float) -> Rule:
@@ -116,10 +122,11 @@ def default_order(search: Sequence[ParamSpec]) -> tuple[str, ...]:
     return (*first, *(p.optuna_name for p in search if p.optuna_name not in first))
 
 
-def distribution(p: ParamSpec) -> BaseDistribution:
+def distribution(p: ParamSpec) -> Distribution:
     """The Optuna distribution `tuning._objective.suggest` asks for."""
-    if p.type == "categorical":
+    if p.choices is not None:  # categorical
         return CategoricalDistribution(list(p.choices))
+    assert p.low is not None and p.high is not None  # parse_study requires both for a range
     if p.type == "int":
         return IntDistribution(int(p.low), int(p.high), log=p.log, step=int(p.step or 1))
     return FloatDistribution(p.low, p.high, log=p.log, step=p.step)
@@ -128,7 +135,8 @@ def distribution(p: ParamSpec) -> BaseDistribution:
 def start_values(spec: StudySpec) -> tuple[dict[str, Any], list[str]]:
     """The `initial` preset's values of the searched parameters in the study's world, each moved
     into its range where it lies outside (the notes say which)."""
-    values = spec.optuna_values(Params.preset(START_PRESET).replace(iterations=spec.suite.iterations))
+    start = Params.preset(START_PRESET).replace(iterations=spec.suite.iterations)
+    values = spec.optuna_values(start)
     notes = []
     for p in spec.search:
         name, value = p.optuna_name, values[p.optuna_name]
@@ -140,7 +148,7 @@ def start_values(spec: StudySpec) -> tuple[dict[str, Any], list[str]]:
     return values, notes
 
 
-def _nearest(dist: BaseDistribution, value: Any) -> Any:
+def _nearest(dist: Distribution, value: Any) -> Any:
     """`value` moved into `dist` (clipped into the range, snapped to its step or choices)."""
     if isinstance(dist, CategoricalDistribution):
         if value in dist.choices:
@@ -154,7 +162,7 @@ def _nearest(dist: BaseDistribution, value: Any) -> Any:
     return int(round(clipped)) if isinstance(dist, IntDistribution) else float(clipped)
 
 
-def grid(dist: BaseDistribution, current: Any, sweep: int, points: int) -> list[Any]:
+def grid(dist: Distribution, current: Any, sweep: int, points: int) -> list[Any]:
     """The values one step tries, the current one first, then the others in ascending order.
 
     Sweep 0 spreads `points` values evenly over the whole range (on a log scale for log ranges);
@@ -172,7 +180,7 @@ def grid(dist: BaseDistribution, current: Any, sweep: int, points: int) -> list[
     start = min(max(here - width / 2, low), high - width)
     spread = [dist.low if u <= low else dist.high if u >= high else _nearest(dist, back(u))
               for u in np.linspace(start, start + width, points)]  # the ends exact, not exp(log)
-    values = spread
+    values: list[Any] = spread
     if isinstance(dist, IntDistribution):
         inside = [v for v in range(dist.low, dist.high + 1, dist.step)
                   if start - 1e-9 <= to(v) <= start + width + 1e-9]
@@ -230,7 +238,7 @@ class _Index:
 
 
 def plan(trials: Sequence[FrozenTrial], directions: Sequence[StudyDirection], *,
-         space: dict[str, BaseDistribution], order: Sequence[str], start: dict[str, Any],
+         space: dict[str, Distribution], order: Sequence[str], start: dict[str, Any],
          points: int, rule: Rule, exclude: int = -1) -> Proposal:
     """The next point of the procedure given the stored trials.
 
@@ -256,11 +264,12 @@ def plan(trials: Sequence[FrozenTrial], directions: Sequence[StudyDirection], *,
         if dry >= len(order):
             return Proposal(base, base, incumbent.number if incumbent else None, sweep, step, "",
                             converged=True)
-        for point, key in zip(candidates, keys):
+        for point, key in zip(candidates, keys, strict=True):
             if index.open(key):
                 return Proposal(point, base, incumbent.number if incumbent else None, sweep,
                                 step, name, start=key == _key(start), speculative=speculative)
-        measured = [(p, index.complete[k]) for p, k in zip(candidates, keys) if k in index.complete]
+        measured = [(p, index.complete[k])
+                    for p, k in zip(candidates, keys, strict=True) if k in index.complete]
         speculative = speculative or any(k in index.taken for k in keys)
         if measured:
             best = rule.best([t for _, t in measured], directions)
@@ -275,7 +284,7 @@ class OATSampler(optuna.samplers.BaseSampler):
     its seed, which only the rare converged case uses.
     """
 
-    def __init__(self, space: dict[str, BaseDistribution], start: dict[str, Any], *,
+    def __init__(self, space: dict[str, Distribution], start: dict[str, Any], *,
                  order: Sequence[str], points: int = DEFAULT_POINTS, rule: Rule,
                  seed: int | None = None) -> None:
         self._space = dict(space)

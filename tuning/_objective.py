@@ -21,9 +21,11 @@ def suggest(trial: optuna.Trial, search: tuple[ParamSpec, ...]) -> dict[str, Any
     values: dict[str, Any] = {}
     for p in search:
         name = p.optuna_name
-        if p.type == "categorical":
+        if p.choices is not None:  # categorical
             values[name] = trial.suggest_categorical(name, list(p.choices))
-        elif p.type == "int":
+            continue
+        assert p.low is not None and p.high is not None  # parse_study requires both for a range
+        if p.type == "int":
             values[name] = trial.suggest_int(name, int(p.low), int(p.high), step=int(p.step or 1),
                                              log=p.log)
         else:
@@ -73,7 +75,8 @@ def make_objective(spec: StudySpec, worker: str) -> Callable[[optuna.Trial], tup
             runs, agg = evaluate(spec, params)
             schema.record_result(trial, params, runs, agg, time.perf_counter() - start)
             values = tuple(agg[o.metric] for o in spec.objectives)
-            bad = [o.metric for o, v in zip(spec.objectives, values) if not math.isfinite(v)]
+            bad = [o.metric for o, v in zip(spec.objectives, values, strict=True)
+                   if not math.isfinite(v)]
             if bad:
                 raise ValueError(f"objective {', '.join(bad)} is not finite: {values}")
             for name in spec.constraints:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from typing import TextIO
 
 import optuna
 from optuna.trial import TrialState
@@ -14,12 +15,13 @@ from tuning._inspect import metric_names
 class Progress:
     """Prints at most one line per `every` seconds (and always the last one, via `finish`)."""
 
-    def __init__(self, total: int, *, every: float = 2.0, stream=None) -> None:
+    def __init__(self, total: int, *, every: float = 2.0, stream: TextIO | None = None) -> None:
         self.total, self.every, self.stream = total, every, stream
         self.last_print = 0.0
         self.last_line = ""
 
-    def __call__(self, study: optuna.Study, start: float, before: int, *, force: bool = False) -> None:
+    def __call__(self, study: optuna.Study, start: float, before: int, *,
+                 force: bool = False) -> None:
         now = time.perf_counter()
         if not force and now - self.last_print < self.every:
             return
@@ -41,14 +43,15 @@ class Progress:
 
 
 def best_feasible(study: optuna.Study) -> str:
-    """"best feasible: MH 9.71 (max), MWG 1.23 (min)" — each objective's best over the Pareto set."""
+    """"best feasible: MH 9.71 (max), MWG 1.23 (min)": each objective's best over the Pareto set."""
     front = study.best_trials
     if not front:
         return "no feasible trial yet"
     names = metric_names(study)
     parts = []
-    for i, (name, direction) in enumerate(zip(names, study.directions)):
+    for i, (name, direction) in enumerate(zip(names, study.directions, strict=True)):
         values = [t.values[i] for t in front]
         maximize = direction == optuna.study.StudyDirection.MAXIMIZE
-        parts.append(f"{name} {(max if maximize else min)(values):.3f} ({'max' if maximize else 'min'})")
+        best = max(values) if maximize else min(values)
+        parts.append(f"{name} {best:.3f} ({'max' if maximize else 'min'})")
     return "best feasible: " + ", ".join(parts)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import optuna
-from optuna.study import MaxTrialsCallback
+from optuna.study import MaxTrialsCallback, StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params, prepare_environments, warm_up
@@ -125,7 +125,8 @@ def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optu
     """
     directions = [o.direction for o in spec.objectives]
     try:
-        study = optuna.create_study(study_name=spec.name, storage=storage, directions=directions)
+        study = optuna.create_study(study_name=spec.name, storage=storage,
+                                    directions=[StudyDirection[d.upper()] for d in directions])
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=spec.name, storage=storage)
         if schema.stored_fingerprint(study.user_attrs) is None:
@@ -155,7 +156,8 @@ def check_fingerprint(spec: StudySpec, study: optuna.Study) -> None:
     raise StudyMismatch(
         f"{spec.path}: study `{spec.name}` in this storage was made from a different study file "
         f"(fingerprint {stored} != {spec.fingerprint}; changed: {', '.join(changed) or '?'}); "
-        f"resuming would mix incomparable trials: give the study a new `name` or use another --storage")
+        f"resuming would mix incomparable trials: give the study a new `name` or use another "
+        f"--storage")
 
 
 def count(study: optuna.Study, state: TrialState) -> int:
@@ -184,10 +186,12 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
         for note in start_values(spec)[1]:
             log(note)
     start = time.perf_counter()
-    done_before = {t.number for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))}
+    done_before = {t.number
+                   for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))}
     before = len(done_before)
     if before >= trials:
-        log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): nothing to do")
+        log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): "
+            f"nothing to do")
         return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0, trials)
     existing = len(study.get_trials(deepcopy=False))
     session_key = schema.new_session_key(worker_id())
@@ -200,7 +204,8 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     schema.write_session(study, session_key, session)
 
     def record_workers(ids: list[str]) -> None:  # lets the reaper judge trials of dead workers
-        schema.write_session(study, session_key, {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
+        schema.write_session(study, session_key,
+                             {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
 
     _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
@@ -228,10 +233,10 @@ def _graceful_interrupt(stop: Any, log: Callable[[str], None]) -> Iterator[None]
         yield
         return
 
-    def second(_signum, _frame) -> None:
+    def second(_signum: int, _frame: object) -> None:
         raise KeyboardInterrupt
 
-    def first(signum, _frame) -> None:
+    def first(signum: int, _frame: object) -> None:
         stop.set()
         log(f"interrupted ({signal.Signals(signum).name}): finishing the running trials "
             f"(Ctrl-C again to stop at once)")
@@ -283,14 +288,15 @@ def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
         callbacks.append(lambda s, _t: progress(s, start, before))
     while count(study, TrialState.COMPLETE) < trials and not stop.is_set():
         try:
-            study.optimize(make_objective(spec, worker_id()), catch=(Exception,), callbacks=callbacks)
+            study.optimize(make_objective(spec, worker_id()), catch=(Exception,),
+                           callbacks=callbacks)
             return
         except ValueError as exc:  # Optuna's tell, when another process failed the trial meanwhile
             if not str(exc).startswith("Cannot tell a"):
                 raise
             log(f"a trial of this worker was judged dead by another process and failed ({exc}); "
                 f"its retry is queued, this worker continues")
-        except AssertionError as exc:  # Optuna's optimize masks a failed tell (a full disk) this way
+        except AssertionError as exc:  # how Optuna's optimize masks a failed tell (a full disk)
             if isinstance(exc.__context__, OSError):
                 raise exc.__context__ from None
             raise
@@ -333,7 +339,8 @@ MAX_WORKERS_PER_CORE = 4
 
 def check_workers(workers: int) -> None:
     """More worker processes than a few per core only add memory and contention."""
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+             else os.cpu_count() or 1)
     cap = MAX_WORKERS_PER_CORE * cores
     if not 1 <= workers <= cap:
         raise ConfigError(f"--workers {workers}: must be between 1 and {cap} on this machine "
@@ -357,7 +364,8 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
                 p.start()
             except OSError as exc:
                 raise RuntimeError(f"cannot start worker {len(started) + 1} of {len(procs)} "
-                                   f"({exc.strerror or exc}); the started ones were stopped") from None
+                                   f"({exc.strerror or exc}); the started ones were "
+                                   f"stopped") from None
             started.append(p)
         record_workers([worker_id(p.pid) for p in started])
         while any(p.is_alive() for p in started):

@@ -188,7 +188,8 @@ def trial_with_params(study: optuna.Study, params: Params) -> FrozenTrial | None
 
 def describe_study(study: optuna.Study, spec: StudySpec, provenance: dict[str, Any]) -> None:
     """Store what the study is; the fingerprint goes last, as the mark of a complete set-up."""
-    study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(), "file": spec.path})
+    study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(),
+                                    "file": spec.path})
     study.set_user_attr(ATTR_PROVENANCE, provenance)
     study.set_metric_names([o.metric for o in spec.objectives])
     study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)
@@ -209,7 +210,7 @@ def stored_provenance(attrs: dict[str, Any]) -> dict[str, Any] | None:
 
 
 def stored_spec(study: optuna.Study) -> StudySpec:
-    """The study's own definition, as stored when it was created (the YAML file may have moved on)."""
+    """The study's own definition, as stored when it was made (the YAML file may have moved on)."""
     stored = stored_meaning(study.user_attrs)
     if "definition" not in stored:
         raise NotAGwTuneStudy(f"study `{study.study_name}` was not made by gw-tune "
@@ -253,7 +254,7 @@ def sessions(attrs: dict[str, Any]) -> dict[str, Any]:
 def listed_workers(attrs: dict[str, Any]) -> list[str]:
     """The worker ids every session lists (a malformed record, such as an older gw-tune's count
     written before its list, lists none)."""
-    out = []
+    out: list[str] = []
     for record in sessions(attrs).values():
         workers = record.get(SESSION_WORKERS) if isinstance(record, dict) else None
         if isinstance(workers, list):
@@ -296,7 +297,7 @@ def write_race_meta(study: optuna.Study, race: str, meta: dict[str, Any]) -> Non
 def race_blocks(study: optuna.Study, race: str) -> list[dict[str, Any]]:
     """The race's stored blocks, in order (block b is stored as `race:<id>:block:<b>`)."""
     attrs = study.user_attrs
-    blocks = []
+    blocks: list[dict[str, Any]] = []
     while _race_key(race, f"block:{len(blocks) + 1}") in attrs:
         blocks.append(attrs[_race_key(race, f"block:{len(blocks) + 1}")])
     return blocks

@@ -1,4 +1,4 @@
-"""Study files (YAML) parsed into typed, validated dataclasses; every key is documented in docs/studies.md."""
+"""Study files (YAML) parsed into typed, validated dataclasses (docs/studies.md: every key)."""
 
 from __future__ import annotations
 
@@ -10,10 +10,24 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from agent import (MAX_ITERATIONS, METRICS, SUITE, ConfigError, Params, did_you_mean,
-                   load_yaml_file, parse_name)
-from tuning._limits import (MAX_DESCRIPTION, MAX_DRAWS, MAX_SEED, check_name, check_sampler_options,
-                            check_suite)
+from agent import (
+    MAX_ITERATIONS,
+    METRICS,
+    SUITE,
+    ConfigError,
+    Params,
+    did_you_mean,
+    load_yaml_file,
+    parse_name,
+)
+from tuning._limits import (
+    MAX_DESCRIPTION,
+    MAX_DRAWS,
+    MAX_SEED,
+    check_name,
+    check_sampler_options,
+    check_suite,
+)
 
 AGGREGATES: tuple[str, ...] = (*METRICS, "deaths", "death_rate")
 """What objectives and constraints can refer to: a metric's mean over all runs, the number of runs
@@ -31,11 +45,11 @@ KEYS: dict[str, tuple[str, ...]] = {
     "search.*": ("type", "low", "high", "log", "step", "choices", "above", "max"),
     "objectives[]": ("metric", "direction"),
     "sampler": ("name", "seed", "options"),
-    "sampler.options": ("order", "points", "tolerance"),  # for `oat`; others take Optuna's arguments
+    "sampler.options": ("order", "points", "tolerance"),  # `oat`'s; others take Optuna's
     "selection": ("rule", "margin"),
     "confirm": ("candidates", "block", "blocks", "confidence", "reference"),
 }
-"""Every key a study file may hold, by section (docs/studies.md documents each; a test checks that)."""
+"""Every key a study file may hold, by section (docs/studies.md documents each: a test checks)."""
 
 
 CONFIRM_FIRST_DRAW = 100_000
@@ -312,7 +326,8 @@ class _Checker:
         return value
 
     def number(self, value: Any, key: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value)):
             raise self.fail(key, f"must be a finite number, got {value!r}")
         return value
 
@@ -384,8 +399,8 @@ def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: l
             ok = (isinstance(choice, int) if int_field else isinstance(choice, (int, float))
                   and math.isfinite(choice))
             if isinstance(choice, bool) or not ok:
-                raise c.fail(f"{key}.choices", f"`{name}` takes {'integers' if int_field else 'numbers'}"
-                             f", got {choice!r}")
+                kinds = "integers" if int_field else "numbers"
+                raise c.fail(f"{key}.choices", f"`{name}` takes {kinds}, got {choice!r}")
         return ParamSpec(name=name, type=kind, choices=tuple(choices))
     if "choices" in m:
         raise c.fail(f"{key}.choices", f"applies only to categorical parameters, not {kind}")
@@ -398,7 +413,8 @@ def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: l
             raise c.fail(f"{key}.{bound}", "is required")
         c.number(m[bound], f"{key}.{bound}")
         if kind == "int" and not isinstance(m[bound], int):
-            raise c.fail(f"{key}.{bound}", f"must be an integer for an int parameter, got {m[bound]!r}")
+            raise c.fail(f"{key}.{bound}", f"must be an integer for an int parameter, "
+                         f"got {m[bound]!r}")
     low, high = m["low"], m["high"]
     if low >= high:
         raise c.fail(key, f"`low < high` must hold, but got (low={low}, high={high})")
@@ -417,7 +433,8 @@ def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: l
     above = m.get("above")
     if above is not None:
         if above not in TUNABLE:
-            raise c.fail(f"{key}.above", f"unknown parameter {above!r}{did_you_mean(str(above), TUNABLE)}")
+            raise c.fail(f"{key}.above", f"unknown parameter {above!r}"
+                         f"{did_you_mean(str(above), TUNABLE)}")
         if above in searched and above not in earlier:
             raise c.fail(f"{key}.above", f"`{above}` is searched: declare it before `{name}`")
         if low <= 0:
@@ -433,7 +450,8 @@ def _param_spec(c: _Checker, key: str, name: str, kind: str, m: dict, earlier: l
 
 def _parse_objectives(c: _Checker, data: Any) -> tuple[ObjectiveSpec, ...]:
     if data is None:
-        data = [{"metric": "MH", "direction": "maximize"}, {"metric": "MWG", "direction": "minimize"}]
+        data = [{"metric": "MH", "direction": "maximize"},
+                {"metric": "MWG", "direction": "minimize"}]
     if not isinstance(data, list) or not data:
         raise c.fail("objectives", "must be a non-empty list of {metric, direction}")
     out = []
@@ -443,7 +461,8 @@ def _parse_objectives(c: _Checker, data: Any) -> tuple[ObjectiveSpec, ...]:
         metric, direction = m.get("metric"), m.get("direction")
         if metric not in AGGREGATES:
             raise c.fail(f"{key}.metric", f"unknown metric {metric!r}"
-                         f"{did_you_mean(str(metric), AGGREGATES)}; choose from {', '.join(AGGREGATES)}")
+                         f"{did_you_mean(str(metric), AGGREGATES)}; choose from "
+                         f"{', '.join(AGGREGATES)}")
         if direction not in ("maximize", "minimize"):
             raise c.fail(f"{key}.direction", f"must be maximize or minimize, got {direction!r}")
         out.append(ObjectiveSpec(metric, direction))
@@ -457,12 +476,13 @@ def _parse_constraints(c: _Checker, data: Any) -> dict[str, float]:
     out = {}
     for metric, limit in data.items():
         if metric not in AGGREGATES:
-            raise c.fail(f"constraints.{metric}", f"unknown metric{did_you_mean(str(metric), AGGREGATES)}; "
+            raise c.fail(f"constraints.{metric}", f"unknown metric"
+                         f"{did_you_mean(str(metric), AGGREGATES)}; "
                          f"choose from {', '.join(AGGREGATES)}")
         out[metric] = float(c.number(limit, f"constraints.{metric}"))
         if metric == "death_rate" and not 0 <= out[metric] <= 1:
-            raise c.fail("constraints.death_rate", f"is a share of the runs: it must lie in [0, 1], "
-                         f"got {limit!r}")
+            raise c.fail("constraints.death_rate", f"is a share of the runs: it must lie in "
+                         f"[0, 1], got {limit!r}")
     return out
 
 
@@ -470,8 +490,8 @@ def _parse_sampler(c: _Checker, data: Any, search: tuple[ParamSpec, ...]) -> Sam
     m = c.mapping(data, "sampler")
     name = m.get("name", "tpe")
     if name not in SAMPLERS:
-        raise c.fail("sampler.name", f"unknown sampler {name!r}{did_you_mean(str(name), SAMPLERS)}; "
-                     f"choose from {', '.join(SAMPLERS)}")
+        raise c.fail("sampler.name", f"unknown sampler {name!r}"
+                     f"{did_you_mean(str(name), SAMPLERS)}; choose from {', '.join(SAMPLERS)}")
     options = m.get("options", {}) or {}
     if not isinstance(options, dict):
         raise c.fail("sampler.options", f"must be a mapping of sampler arguments, got {options!r}")
@@ -482,8 +502,10 @@ def _parse_sampler(c: _Checker, data: Any, search: tuple[ParamSpec, ...]) -> Sam
                        options=dict(options))
 
 
-def _check_oat_options(c: _Checker, options: dict[str, Any], search: tuple[ParamSpec, ...]) -> None:
-    """`order` names every searched parameter once (Optuna names), `points` >= 2, `tolerance` >= 0."""
+def _check_oat_options(c: _Checker, options: dict[str, Any],
+                       search: tuple[ParamSpec, ...]) -> None:
+    """`order` names every searched parameter once (Optuna names), `points` >= 2, `tolerance`
+    >= 0."""
     c.integer(options, "points", 5, section="sampler.options", minimum=2, maximum=MAX_OAT_POINTS)
     tolerance = c.number(options.get("tolerance", 0.0), "sampler.options.tolerance")
     if tolerance < 0:
@@ -504,14 +526,16 @@ def _check_oat_options(c: _Checker, options: dict[str, Any], search: tuple[Param
     if repeated or missing:
         what = (f"names {', '.join(repeated)} twice" if repeated
                 else f"leaves out {', '.join(missing)}")
-        raise c.fail("sampler.options.order", f"must name every searched parameter once, but it {what}")
+        raise c.fail("sampler.options.order", f"must name every searched parameter once, but it "
+                     f"{what}")
 
 
 def _parse_baselines(c: _Checker, data: Any) -> tuple[str, ...]:
     if data is None:
         data = []
     if not isinstance(data, list) or not all(isinstance(b, str) for b in data):
-        raise c.fail("baselines", f"must be a list of preset names or parameter files, got {data!r}")
+        raise c.fail("baselines", f"must be a list of preset names or parameter files, "
+                     f"got {data!r}")
     for n, name in enumerate(data):
         if name not in Params.PRESETS and not Path(name).is_file():
             raise c.fail(f"baselines[{n}]", f"unknown preset or missing file {name!r}"
@@ -519,11 +543,13 @@ def _parse_baselines(c: _Checker, data: Any) -> tuple[str, ...]:
     return tuple(data)
 
 
-def _parse_selection(c: _Checker, data: Any, objectives: tuple[ObjectiveSpec, ...]) -> SelectionSpec:
+def _parse_selection(c: _Checker, data: Any,
+                     objectives: tuple[ObjectiveSpec, ...]) -> SelectionSpec:
     m = c.mapping(data, "selection")
     rule = m.get("rule", "mh-margin")
     if rule not in SELECTION_RULES:
-        raise c.fail("selection.rule", f"unknown rule {rule!r}{did_you_mean(str(rule), SELECTION_RULES)}; "
+        raise c.fail("selection.rule", f"unknown rule {rule!r}"
+                     f"{did_you_mean(str(rule), SELECTION_RULES)}; "
                      f"choose from {', '.join(SELECTION_RULES)}")
     margin = float(c.number(m.get("margin", 0.05), "selection.margin"))
     if margin < 0:
@@ -545,12 +571,13 @@ def _parse_confirm(c: _Checker, data: Any, baselines: tuple[str, ...]) -> Confir
     confidence = m.get("confidence", defaults.confidence)
     c.number(confidence, "confirm.confidence")
     if not 0.5 < confidence < 1:
-        raise c.fail("confirm.confidence", f"must lie strictly between 0.5 and 1, got {confidence!r}")
+        raise c.fail("confirm.confidence", f"must lie strictly between 0.5 and 1, "
+                     f"got {confidence!r}")
     reference = m.get("reference", baselines[0] if baselines else None)
     if reference is not None and reference not in baselines:
         shown = ", ".join(baselines) or "none"
-        raise c.fail("confirm.reference", f"must be one of the study's baselines ({shown}) or null, "
-                     f"got {reference!r}{did_you_mean(str(reference), baselines)}")
+        raise c.fail("confirm.reference", f"must be one of the study's baselines ({shown}) or "
+                     f"null, got {reference!r}{did_you_mean(str(reference), baselines)}")
     return ConfirmSpec(candidates=candidates, block=block, blocks=blocks,
                        confidence=float(confidence), reference=reference)
 
@@ -560,12 +587,12 @@ def _check_corners(c: _Checker, spec: StudySpec) -> None:
     for corner in ("low", "high"):
         values = {}
         for p in spec.search:
-            if p.type == "categorical":
+            if p.choices is not None:  # categorical
                 values[p.optuna_name] = p.choices[0 if corner == "low" else -1]
             else:
                 values[p.optuna_name] = getattr(p, corner)
         try:
             spec.params_from(values)
         except (ValueError, TypeError) as exc:
-            raise c.fail("search", f"at the {corner} end of every range the parameters are invalid: "
-                         f"{exc}") from None
+            raise c.fail("search", f"at the {corner} end of every range the parameters are "
+                         f"invalid: {exc}") from None

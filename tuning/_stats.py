@@ -7,6 +7,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
 
 
@@ -67,7 +68,7 @@ class Paired:
         return float(stats.t.sf(self.t, self.n - 1))
 
 
-def paired(a: Sequence[float], b: Sequence[float], confidence: float = 0.95) -> Paired:
+def paired(a: ArrayLike, b: ArrayLike, confidence: float = 0.95) -> Paired:
     """Paired t comparison of a − b (two-sided `confidence` interval, as scipy's ttest_rel)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     diff = a - b
@@ -83,7 +84,7 @@ def paired(a: Sequence[float], b: Sequence[float], confidence: float = 0.95) -> 
     return Paired(mean, se, n, float(ci.low), float(ci.high), float(test.pvalue))
 
 
-def mean_bounds(values: Sequence[float], confidence: float) -> tuple[float, float]:
+def mean_bounds(values: ArrayLike, confidence: float) -> tuple[float, float]:
     """One-sided t bounds (lower, upper) of a mean, each at `confidence`."""
     x = np.asarray(values, dtype=float)
     if len(x) < 2:

@@ -15,8 +15,7 @@ from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported
 from optuna.trial import TrialState
 
 from tuning import _schema as schema
-from tuning._journal import (GuardedJournalBackend, JournalDamaged, locate_damage,
-                             looks_like_journal)
+from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
 from tuning._spec import ConfigError
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
@@ -45,13 +44,14 @@ def open_storage(url: str | None, *, create: bool = True) -> optuna.storages.Bas
         raise LookupError(f"no storage at {file} (give --storage, or run a study first)")
     if file is not None:
         check_storage_file(file, journal=not is_rdb(url))
-    if is_rdb(url):
+    if file is None or is_rdb(url):
         return _rdb(url)
     return _journal(file)
 
 
 def check_storage_file(file: Path, *, journal: bool) -> None:
-    """A storage path must be a regular file (or not exist yet) holding a journal or SQLite database."""
+    """A storage path must be a regular file (or not exist yet) holding a journal or an SQLite
+    database."""
     if file.is_dir():
         raise ConfigError(f"--storage {str(file)!r}: is a directory; give a journal file path")
     if file.exists() and not file.is_file():
@@ -66,7 +66,8 @@ def check_storage_file(file: Path, *, journal: bool) -> None:
 
 
 def _journal(file: Path) -> JournalStorage:
-    """The guarded journal: a torn tail is cut (one warning line), a record damaged mid-file refused."""
+    """The guarded journal: a torn tail is cut (one warning line), a record damaged mid-file
+    refused."""
     writable = (os.access(file, os.W_OK) if file.exists() else True) and \
         os.access(file.parent if file.parent.exists() else Path("."), os.W_OK)
     if writable:
@@ -102,7 +103,8 @@ class FlockLock(BaseJournalFileLock):
 
 
 def _rdb(url: str) -> RDBStorage:
-    """RDBStorage with heartbeats; retries the first-time schema creation that races between hosts."""
+    """RDBStorage with heartbeats; retries the first-time schema creation that races between
+    hosts."""
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):
         try:
@@ -135,7 +137,8 @@ def _checked(url: str | None) -> str:
     url = url or DEFAULT_STORAGE
     if "://" in url and not is_rdb(url):
         raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
-                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal file path")
+                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal "
+                          f"file path")
     return url
 
 
@@ -228,7 +231,8 @@ def reap_dead_trials(study: optuna.Study, *, orphan_age: float = 120.0) -> list[
         if not dead:
             continue
         try:
-            schema.record_dead_worker(study, trial, f"worker {worker or '?'} died while running the trial")
+            schema.record_dead_worker(study, trial,
+                                      f"worker {worker or '?'} died while running the trial")
             study.tell(trial.number, state=TrialState.FAIL)
         except (RuntimeError, ValueError):
             continue  # finished meanwhile

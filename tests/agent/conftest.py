@@ -1,4 +1,5 @@
-"""Shared fixtures for the agent tests: hand-built worlds whose every step can be checked by hand."""
+"""Shared fixtures for the agent tests: hand-built worlds whose every step can be checked by
+hand."""
 
 from __future__ import annotations
 
@@ -52,7 +53,8 @@ def initial() -> Params:
 
 @pytest.fixture
 def endless(initial) -> Params:
-    """The initial set in a world where the agent cannot die (τd = 0, h clipped at 0) and does not tire.
+    """The initial set in a world where the agent cannot die (τd = 0, h clipped at 0) and does not
+    tire.
 
     h starts at 10, so every regime is visited as a negative reward drains it.
     """

@@ -16,8 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from agent import SUITE, make_environment
-from agent import _envstore, _environment
+from agent import SUITE, _environment, _envstore, make_environment
 from agent._environment import build_environment, clear_cache, parse_name, prepare_environments
 
 SEED = 31

@@ -79,7 +79,8 @@ def test_two_by_two_world_where_every_cell_is_a_corner(hand_env, limit, seed):
 
 @pytest.mark.parametrize("seed", range(3), ids=lambda s: f"seed{s}")
 def test_a_bad_world_visits_every_regime(hand_env, endless, seed):
-    """Every score negative (rectified by a shift), then critical ranking and the near-death rate."""
+    """Every score negative (rectified by a shift), then critical ranking and the near-death
+    rate."""
     satisfaction = np.random.default_rng(seed).uniform(0, 4, size=(5, 5, 2))
     r = same_run(hand_env(satisfaction), endless.replace(attentional_limit=1), seed, 100)
     assert set(r.series.regime) == {0, 1, 2}

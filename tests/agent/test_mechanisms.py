@@ -236,7 +236,8 @@ def test_learn_attention_by_hand():
 
 
 def test_learn_attention_clips_at_the_floor_then_renormalises():
-    """[A10]: δ = -0.2 on a uniform 1/400 sends w_* below 0; it is floored, then all are rescaled."""
+    """[A10]: δ = -0.2 on a uniform 1/400 sends w_* below 0; it is floored, then all are
+    rescaled."""
     K = 400
     w = ref._learn_attention([1 / K] * K, 7, -0.2)
     others = 1 / K + 0.2 / (K - 1)
@@ -272,8 +273,10 @@ def test_attention_weights_stay_normalised_and_positive_over_many_updates_and_ma
         assert min(w) >= ATTENTION_FLOOR / (1 + abs(delta) + K * ATTENTION_FLOOR)
         assert max(w) <= 1.0
         # w_* rises unless capped at 1, or unless δ is too small to outweigh the others being
-        # lifted back to the floor: (b + δ) / (1 + δ + (K - 1)·floor) > b ⇔ δ(1 - b) > b(K - 1)·floor
-        if delta > 0 and before + delta <= 1 and delta * (1 - before) > before * (K - 1) * ATTENTION_FLOOR:
+        # lifted back to the floor:
+        # (b + δ) / (1 + δ + (K - 1)·floor) > b ⇔ δ(1 - b) > b(K - 1)·floor
+        lifted = before * (K - 1) * ATTENTION_FLOOR
+        if delta > 0 and before + delta <= 1 and delta * (1 - before) > lifted:
             assert w[executed] > before
 
 

@@ -112,7 +112,8 @@ def test_yaml_base_preset_with_overrides(tmp_path):
 
 
 @pytest.mark.parametrize(("text", "match"), [
-    ("base: paper-final\nstm_capcity: 7\n", r"unknown parameter `stm_capcity`.*did you mean `stm_capacity`"),
+    ("base: paper-final\nstm_capcity: 7\n",
+     r"unknown parameter `stm_capcity`.*did you mean `stm_capacity`"),
     ("h0: 5\nfatigue: 0.1\n", r"missing parameter\(s\) iterations, tau_d"),
     ("base: paper-final\nstm_capacity: 0\n", r"`stm_capacity`.*stm_capacity=0"),
     ("base: paper-finl\n", r"did you mean `paper-final`"),
@@ -157,4 +158,5 @@ def test_params_are_frozen():
 
 def test_params_are_hashable_and_compare_by_value():
     assert Params.preset("initial") == Params.preset("initial")
-    assert len({Params.preset("initial"), Params.preset("initial"), Params.preset("paper-final")}) == 2
+    presets = {Params.preset("initial"), Params.preset("initial"), Params.preset("paper-final")}
+    assert len(presets) == 2

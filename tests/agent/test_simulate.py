@@ -69,8 +69,8 @@ def test_suite_columns_and_row_order(suite_table):
     assert list(suite_table.columns) == ["draw", "env", "MH", "MWG", "FH", "HSD", "NI", "WGFP",
                                          "MTI", "died"]
     assert SUITE_COLUMNS == tuple(suite_table.columns)
-    assert list(zip(suite_table["draw"], suite_table["env"])) == [(d, e) for d in (0, 1)
-                                                                  for e in ENVS]
+    assert list(zip(suite_table["draw"], suite_table["env"], strict=True)) == [
+        (d, e) for d in (0, 1) for e in ENVS]
 
 
 def test_suite_types_and_bounds(suite_table):

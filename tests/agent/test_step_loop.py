@@ -200,7 +200,7 @@ def valid_tuples(position, side, m):
 def remembered_before_each_step(tuples, fs, p):
     """Keys in STM ∪ LTM at the start of each step, by docs/model.md §4.12 [A13-A15]."""
     stm, ltm, out = [], [], []
-    for t, (key, f) in enumerate(zip(tuples, fs), start=1):
+    for t, (key, f) in enumerate(zip(tuples, fs, strict=True), start=1):
         out.append({b[0] for b in stm + ltm})
         if abs(f) > p.beta_s:
             stm = [b for b in stm if b[0] != key] + [(key, f, t)]
@@ -219,7 +219,7 @@ def replay(env, r):
     before = [env.start] + [tuple(p) for p in r.series.position[:-1]]
     tuples = [int(d) * m + int(k) for d, k in r.series.chosen]
     fs = [float(env.satisfaction[row, col, k]) - 5
-          for (row, col), (_, k) in zip(r.series.position, r.series.chosen)]
+          for (row, col), (_, k) in zip(r.series.position, r.series.chosen, strict=True)]
     return [valid_tuples(p, env.side, m) for p in before], tuples, fs
 
 
@@ -242,7 +242,8 @@ def test_a_bad_memory_is_never_chosen_over_an_unremembered_tuple(hand_env, layer
         r = run(env, params, seed, reference, iterations=40)
         valid, tuples, fs = replay(env, r)
         for t, (candidates, memory, chosen) in enumerate(
-                zip(valid, remembered_before_each_step(tuples, fs, params), tuples), start=1):
+                zip(valid, remembered_before_each_step(tuples, fs, params), tuples, strict=True),
+                start=1):
             fresh = candidates - memory
             if fresh:
                 assert chosen in fresh, f"seed {seed}, step {t}: chose remembered {chosen}"
@@ -261,7 +262,7 @@ def test_an_all_negative_choice_still_decides(hand_env, layers, endless, referen
     assert r.NI == 60
     _, tuples, fs = replay(env, r)
     memory = remembered_before_each_step(tuples, fs, params)
-    assert sum(chosen in known for chosen, known in zip(tuples, memory)) > 20
+    assert sum(chosen in known for chosen, known in zip(tuples, memory, strict=True)) > 20
 
 
 # ---------------------------------------------------------------- suite worlds -------------------

@@ -28,7 +28,8 @@ class Made:
 @pytest.fixture(scope="session")
 def made(tmp_path_factory) -> Made:
     tmp = tmp_path_factory.mktemp("report")
-    data = {**TINY, "name": "rep", "suite": {**TINY["suite"], "envs": ["ES20M5", "ES20M20", "ES100M5"]},
+    data = {**TINY, "name": "rep",
+            "suite": {**TINY["suite"], "envs": ["ES20M5", "ES20M20", "ES100M5"]},
             "constraints": {"deaths": 1}}
     spec_path = tmp / "rep.yaml"
     spec_path.write_text(yaml.safe_dump(data, sort_keys=False))

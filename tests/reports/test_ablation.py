@@ -17,8 +17,7 @@ from agent import ABLATIONS, Params, run_suite
 from reports import ablate, choose
 from reports._ablation_page import REPORT_DRAWS
 from tests.conftest import one_line_error
-from tuning import HOLDOUT_FIRST_DRAW, holm, holm_adjusted, trial_params
-from tuning import stored_spec
+from tuning import HOLDOUT_FIRST_DRAW, holm, holm_adjusted, stored_spec, trial_params
 
 ENVS = ("ES20M5", "ES20M20")
 PARAMS = Params.preset("paper-final").replace(iterations=60)

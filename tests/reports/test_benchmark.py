@@ -16,12 +16,11 @@ from scipy import stats
 
 from gw_tune.cli import main
 from reports._benchmark import load_benchmark
-from tuning._schema import benchmark_key as attr_key
 from reports._validate import validate
 from tests.conftest import one_line_error
 from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
-from tuning import load, open_storage, trial_params
-from tuning import stored_spec
+from tuning import load, open_storage, stored_spec, trial_params
+from tuning._schema import benchmark_key as attr_key
 
 BENCH = {"name": "tb", "study": "smoke", "samplers": ["oat", "random", "tpe"], "seeds": 2,
          "checkpoints": [5, 9], "holdout_draws": 3, "options": {"tpe": {"n_startup_trials": 3}},
@@ -67,7 +66,7 @@ def test_every_study_every_checkpoint_and_the_files(ran):
     picks = pd.read_csv(ran.out / "picks.csv")
     assert len(picks) == len(study_names()) * 2
     table = pd.read_csv(ran.out / "benchmark.csv")
-    assert sorted(zip(table.sampler, table.checkpoint)) == sorted(
+    assert sorted(zip(table.sampler, table.checkpoint, strict=True)) == sorted(
         (s, c) for s in ("oat", "random", "tpe") for c in (5, 9))
 
 
@@ -133,11 +132,13 @@ def test_same_seeds_same_picks(ran, tmp_path):
     url, out = str(tmp_path / "again.journal"), tmp_path / "again"
     assert run(tmp_path, url, out, ran.file) == 0
     columns = ["study", "checkpoint", "trial", "race runs", "search MH", "held-out MWG"]
-    assert pd.read_csv(out / "picks.csv")[columns].equals(pd.read_csv(ran.out / "picks.csv")[columns])
+    again = pd.read_csv(out / "picks.csv")[columns]
+    assert again.equals(pd.read_csv(ran.out / "picks.csv")[columns])
 
 
 def test_format_prints_the_table(ran, cli):
-    rc, out, _ = cli("compare", "--benchmark", ran.file, "--storage", ran.url, "--format", "csv", "-q")
+    rc, out, _ = cli("compare", "--benchmark", ran.file, "--storage", ran.url, "--format", "csv",
+                     "-q")
     assert rc == 0 and out.splitlines()[0].startswith("sampler,checkpoint,budget runs")
 
 

@@ -15,10 +15,9 @@ import yaml
 
 from agent import Params, run_suite
 from reports import choose
-from tests.tuning.conftest import TINY
 from tests.conftest import one_line_error
-from tuning import HOLDOUT_FIRST_DRAW, load_study, parse_study, run_study, stored_pick
-from tuning import stored_spec
+from tests.tuning.conftest import TINY
+from tuning import HOLDOUT_FIRST_DRAW, load_study, parse_study, run_study, stored_pick, stored_spec
 
 
 def test_report_prints_its_path_and_honours_trial(made, cli, tmp_path):
@@ -46,10 +45,12 @@ def test_export_round_trip(made, cli, tmp_path):
     assert prov["study"] == made.name and prov["trial"] == chosen.number
     assert prov["values"] == {"MH": chosen.values[0], "MWG": chosen.values[1]}
     assert prov["constraints"] == chosen.constraints
-    assert prov["fingerprint"] == study.user_attrs["fingerprint"] and prov["gw_tune"] and prov["date"]
+    assert prov["fingerprint"] == study.user_attrs["fingerprint"]
+    assert prov["gw_tune"] and prov["date"]
 
     # `simulate --params best.yaml` runs exactly those parameters
-    code, out, _ = cli("simulate", "--params", path, "--envs", "ES20M5,ES20M20", "--format", "json", "-q")
+    code, out, _ = cli("simulate", "--params", path, "--envs", "ES20M5,ES20M20", "--format", "json",
+                       "-q")
     assert code == 0
     direct = run_suite(params, iterations=params.iterations, draws=1, envs=("ES20M5", "ES20M20"))
     assert [row["MH"] for row in json.loads(out)] == direct["MH"].tolist()
@@ -61,7 +62,8 @@ def test_export_round_trip(made, cli, tmp_path):
 
 
 def test_export_to_stdout(made, cli):
-    code, out, _ = cli("export", "--study", made.name, "--storage", made.url, "--trial", 2, "-o", "-")
+    code, out, _ = cli("export", "--study", made.name, "--storage", made.url, "--trial", 2,
+                       "-o", "-")
     assert code == 0 and yaml.safe_load(out)["provenance"]["trial"] == 2
 
 
@@ -103,9 +105,11 @@ def test_no_feasible_trial(cli, tmp_path):
 def test_unwritable_output(made, cli, tmp_path):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")
-    code, _, err = cli("report", "--study", made.name, "--storage", made.url, "--out", blocker / "r")
+    code, _, err = cli("report", "--study", made.name, "--storage", made.url,
+                       "--out", blocker / "r")
     assert code == 1 and "cannot write the report" in one_line_error(err)
-    code, _, err = cli("export", "--study", made.name, "--storage", made.url, "-o", blocker / "b.yaml")
+    code, _, err = cli("export", "--study", made.name, "--storage", made.url,
+                       "-o", blocker / "b.yaml")
     assert code == 1 and "cannot write" in one_line_error(err)
 
 

@@ -17,8 +17,7 @@ from reports._validate import validate
 from tests.conftest import missing, one_line_error
 from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
 from tests.tuning.conftest import PG_URL, TINY, _connect
-from tuning import load, open_storage, stored_pick, trial_params
-from tuning import stored_spec
+from tuning import load, open_storage, stored_pick, stored_spec, trial_params
 
 SUITE = {**TINY["suite"], "envs": ["ES20M5", "ES20M20", "ES100M5"]}
 RACE = {"candidates": 3, "block": 2, "blocks": 2, "reference": "paper-final"}
@@ -74,7 +73,8 @@ def test_compare_across_a_journal_and_postgresql(two, cli):
         diff = check.differences.set_index("metric")
         for metric in ("MH", "MWG"):
             assert row[f"{metric} diff"] == pytest.approx(diff.loc[metric, "difference"], abs=1e-12)
-            assert row[f"{metric} 95% low"] == pytest.approx(diff.loc[metric, "ci95_low"], abs=1e-12)
+            low = diff.loc[metric, "ci95_low"]
+            assert row[f"{metric} 95% low"] == pytest.approx(low, abs=1e-12)
         deaths = check.death_rates.set_index("set").loc["chosen"]
         assert row["held-out deaths"] == deaths["deaths"] and row["runs"] == 4 * 3
 

@@ -14,9 +14,15 @@ from agent import METRICS, Params
 from reports import choose, paper_table, published_table
 from reports._curves import alive_average
 from reports._hypervolume import hypervolume_2d, hypervolume_history
-from tuning import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, evaluate, feasible, runs_frame,
-                    stored_pick)
-from tuning import stored_spec
+from tuning import (
+    CONFIRM_FIRST_DRAW,
+    HOLDOUT_FIRST_DRAW,
+    evaluate,
+    feasible,
+    runs_frame,
+    stored_pick,
+    stored_spec,
+)
 from tuning._spec import SelectionSpec
 
 FIGURES = ["pareto.png", "history.png", "importances.png", "curves.png", "path.png",
@@ -34,7 +40,7 @@ def test_trials_table(made):
     for column in ("MH", "MWG", "constraint:deaths", "feasible", "duration_s", "param:tau_c",
                    "param:tau_r_gap", "param:attentional_limit", "param:lambda_h"):
         assert column in table.columns
-    for t, row in zip(study.trials, table.itertuples()):
+    for t, row in zip(study.trials, table.itertuples(), strict=True):
         assert row.MH == pytest.approx(t.values[0], rel=1e-12)
         assert row.feasible == feasible(t)
 
@@ -91,10 +97,11 @@ def test_per_environment_tables(made):
     initial = evaluate(spec, Params.preset("initial").replace(iterations=spec.suite.iterations))[0]
     pd.testing.assert_frame_equal(read(made, "by_env_initial.csv").drop(columns="MTI"),
                                   paper_table(initial).drop(columns="MTI"),  # MTI is a timing
-                                  check_dtype=False)  # the paper's whole set, not the baseline trial
+                                  check_dtype=False)  # the paper's whole set, not the baseline
     published = read(made, "by_env_published_initial.csv")
     pd.testing.assert_frame_equal(published, published_table("initial"), check_dtype=False)
-    assert published.iloc[-1]["ENV"] == "MEAN" and published.iloc[-1]["MH"] == pytest.approx(7.4239, abs=1e-3)
+    assert published.iloc[-1]["ENV"] == "MEAN"
+    assert published.iloc[-1]["MH"] == pytest.approx(7.4239, abs=1e-3)
     assert published.loc[published.ENV == "ES100M5", "deaths"].item() == 1
 
 
@@ -125,7 +132,8 @@ def test_curves_average_the_living(made):
 
 
 def test_alive_average_by_hand():
-    runs = [(np.array([5.0, 6.0, 7.0]), np.array([1.0, 2.0, 3.0])), (np.array([3.0]), np.array([5.0]))]
+    runs = [(np.array([5.0, 6.0, 7.0]), np.array([1.0, 2.0, 3.0])),
+            (np.array([3.0]), np.array([5.0]))]
     frame = alive_average(runs, 3)
     assert list(frame["alive"]) == [2, 1, 1]
     assert list(frame["h_mean"]) == [4.0, 6.0, 7.0]  # the dead agent stops counting
@@ -141,7 +149,8 @@ def test_selection_rules_and_override(made):
     picked = choose(study, rule, confirmed=False)
     near = [t for t in front if t.values[0] >= best_mh - 0.05]
     assert picked.values[1] == min(t.values[1] for t in near)
-    assert choose(study, SelectionSpec("mh-margin", margin=0.0), confirmed=False).values[0] == best_mh
+    exact = choose(study, SelectionSpec("mh-margin", margin=0.0), confirmed=False)
+    assert exact.values[0] == best_mh
     assert choose(study, SelectionSpec("knee"), confirmed=False) in front
     assert choose(study, rule, trial=3).number == 3
     with pytest.raises(LookupError, match="no trial 99"):
@@ -149,7 +158,6 @@ def test_selection_rules_and_override(made):
 
 
 def test_validation_uses_held_out_draws(made):
-    spec = stored_spec(made.study())
     per_draw = read(made, "validation_per_draw.csv")
     assert set(per_draw["set"]) == {"chosen", "initial", "paper-final"}
     # 20 by default, numbered from 200000: after the search's and the race's (from 100000).
@@ -164,14 +172,16 @@ def test_validation_uses_held_out_draws(made):
     test = scipy.stats.ttest_rel(a, b)  # the pre-stated test, two-sided
     assert diff.loc["MH", "p"] == pytest.approx(test.pvalue, rel=1e-9)
     ci = test.confidence_interval()
-    assert (diff.loc["MH", "ci95_low"], diff.loc["MH", "ci95_high"]) == pytest.approx((ci.low, ci.high))
+    interval = (diff.loc["MH", "ci95_low"], diff.loc["MH", "ci95_high"])
+    assert interval == pytest.approx((ci.low, ci.high))
     expected = ("no detectable difference" if ci.low <= 0 <= ci.high
                 else "better" if ci.low > 0 else "worse")
     assert diff.loc["MH", "verdict"] == expected
     rates = read(made, "validation_death_rates.csv").set_index("set")
     chosen_deaths = per_draw[per_draw.set == "chosen"]["deaths"].sum()
     assert rates.loc["chosen", "deaths"] == chosen_deaths
-    assert rates.loc["chosen", "rate 95% low"] <= rates.loc["chosen", "death rate"] <= rates.loc["chosen", "rate 95% high"]
+    chosen_rate = rates.loc["chosen"]
+    assert chosen_rate["rate 95% low"] <= chosen_rate["death rate"] <= chosen_rate["rate 95% high"]
     page = (made.report / "index.html").read_text()
     assert "On 20 held-out draws the chosen set has" in page
 
@@ -179,7 +189,7 @@ def test_validation_uses_held_out_draws(made):
 def test_hypervolume_2d_by_hand():
     assert hypervolume_2d([(1, 3), (2, 2), (3, 1)], (4, 4)) == pytest.approx(3 + 2 + 1)
     assert hypervolume_2d([(1, 1)], (2, 3)) == pytest.approx(2)
-    assert hypervolume_2d([(1, 1), (1.5, 1.5)], (2, 2)) == pytest.approx(1)  # dominated point adds 0
+    assert hypervolume_2d([(1, 1), (1.5, 1.5)], (2, 2)) == pytest.approx(1)  # dominated: adds 0
     assert hypervolume_2d([(5, 5)], (4, 4)) == 0.0
 
 
@@ -217,7 +227,8 @@ def test_figure_data(made):
 
     history = history_data(study)
     ok = history.trials[history.trials["feasible"]]
-    assert list(ok["best MH"]) == list(np.maximum.accumulate([t.values[0] for t in complete if feasible(t)]))
+    feasible_mh = [t.values[0] for t in complete if feasible(t)]
+    assert list(ok["best MH"]) == list(np.maximum.accumulate(feasible_mh))
     assert list(ok["best MWG"]) == list(np.minimum.accumulate(ok["MWG"]))
     assert history.trials.loc[~history.trials["feasible"], "best MH"].isna().all()
     assert (list(history.hypervolume["number"]), list(history.hypervolume["hypervolume"])) == \
@@ -264,7 +275,7 @@ def test_table_rows_are_marked_by_their_data():
 
 
 def test_single_objective_rule_and_its_words():
-    """One objective: the best feasible value, whatever `selection.rule` says, and words to match."""
+    """One objective: the best feasible value, whatever `selection.rule` says; words to match."""
     import optuna
 
     from reports._data import summary_table
@@ -282,8 +293,9 @@ def test_single_objective_rule_and_its_words():
     assert choose(study, spec.selection, confirmed=False).number == 0  # 1.0 is infeasible
     words = "the feasible trial with the lowest MWG (a single objective)"
     assert rule_text(spec) == words
-    assert choice_text(study, spec, None) == f"not confirmed (no confirmation race has run): {words}"
+    unconfirmed = f"not confirmed (no confirmation race has run): {words}"
+    assert choice_text(study, spec, None) == unconfirmed
     assert dict(summary_table(study, spec).itertuples(index=False))["selection"] == words
     two = parse_study(TINY, source="two.yaml")
-    assert rule_text(two) == ("among feasible trials whose MH is within 0.05 of the highest feasible "
-                              "MH, the lowest MWG (rule mh-margin)")
+    assert rule_text(two) == ("among feasible trials whose MH is within 0.05 of the highest "
+                              "feasible MH, the lowest MWG (rule mh-margin)")

@@ -44,7 +44,8 @@ def test_description_change_is_not_a_new_study(write_study, journal, cli):
     (["--study", "smoke", "--storage", "redis://localhost"], 2, "not a supported URL"),
     (["frobnicate"], 2, "invalid choice: 'frobnicate'"),
     ([], 2, "give a study"),
-    (["simulate", "--params", "paper-finall"], 2, "unknown preset 'paper-finall' (did you mean `paper-final`?)"),
+    (["simulate", "--params", "paper-finall"], 2,
+     "unknown preset 'paper-finall' (did you mean `paper-final`?)"),
     (["simulate", "--envs", "ES20M5,ES2OM5"], 2, "unknown environment 'ES2OM5'"),
     (["simulate", "--params", "missing.yaml"], 2, "missing.yaml: cannot read"),
 ])
@@ -78,7 +79,8 @@ def test_bad_sampler_option(write_study, journal, cli):
 def test_show_unknown_study_is_a_runtime_error(write_study, journal, cli):
     cli("--study", write_study(name="alpha"), "--trials", 1, "--storage", journal)
     rc, _, err = cli("show", "--study", "alpa", "--storage", journal)
-    assert rc == 1 and "no study named `alpa` in this storage (did you mean `alpha`?)" in one_line_error(err)
+    assert rc == 1
+    assert "no study named `alpa` in this storage (did you mean `alpha`?)" in one_line_error(err)
 
 
 def test_debug_shows_traceback(cli, tmp_path, monkeypatch):
@@ -110,7 +112,8 @@ def test_studies_and_show_formats(fmt, write_study, journal, cli):
         assert info["provenance"]["command"].startswith("gw-tune")
         (session,) = info["sessions"].values()
         assert len(session["worker_seeds"]) == 1
-        assert [row["trial"] for row in info["pareto"]] == sorted(row["trial"] for row in info["pareto"])
+        numbers = [row["trial"] for row in info["pareto"]]
+        assert numbers == sorted(numbers)
 
 
 def test_quiet_silences_progress(write_study, journal, cli):
@@ -132,7 +135,8 @@ def test_failed_trials_are_one_line_each(write_study, journal, cli):
     path = write_study(search=search, baselines=[], sampler={"name": "random", "seed": 1})
     rc, out, err = cli("--study", path, "--trials", 4, "--storage", journal)
     assert rc == 0 and "4 complete" in out
-    failures = [line for line in err.splitlines() if " failed: " in line and line.startswith("trial ")]
+    failures = [line for line in err.splitlines()
+                if " failed: " in line and line.startswith("trial ")]
     assert failures and all("beta_s < beta_l" in line for line in failures)
     assert "Traceback" not in err
 
@@ -223,7 +227,8 @@ def test_the_library_refuses_what_the_command_would(write_study, journal, tmp_pa
 def test_json_and_yaml_print_the_same_data(command, write_study, journal, cli):
     assert cli("--study", write_study(), "--trials", 1, "--storage", journal, "-q")[0] == 0
     extra = ["--storage", journal] if command[0] == "studies" else []
-    outputs = {fmt: cli(*command, *extra, "--format", fmt, "-q")[1] for fmt in ("json", "yaml", "csv")}
+    outputs = {fmt: cli(*command, *extra, "--format", fmt, "-q")[1]
+               for fmt in ("json", "yaml", "csv")}
     def timeless(rows):  # MTI is a timing, different on every run
         return [{k: v for k, v in row.items() if k != "MTI"} for row in rows]
 

@@ -13,8 +13,16 @@ import pytest
 import scipy.stats
 import yaml
 
-from tuning import (CONFIRM_FIRST_DRAW, HOLDOUT_FIRST_DRAW, load, open_storage, parse_study,
-                    run_race, run_study, stored_pick)
+from tuning import (
+    CONFIRM_FIRST_DRAW,
+    HOLDOUT_FIRST_DRAW,
+    load,
+    open_storage,
+    parse_study,
+    run_race,
+    run_study,
+    stored_pick,
+)
 from tuning._confirm import race_blocks, select_candidates
 from tuning._stats import holm, over_limit_p, paired, rate_bounds
 
@@ -140,20 +148,25 @@ def test_kill_mid_race_resumes_without_repeating_blocks(tmp_path):
     straight = load(open_storage(str(tmp_path / "copy.journal")), "race")
     _, pick = run_race(spec, straight)
     assert stored_pick(resumed) == pick
-    assert _without_mti(race_blocks(resumed, pick.race)) == _without_mti(race_blocks(straight, pick.race))
+    assert (_without_mti(race_blocks(resumed, pick.race))
+            == _without_mti(race_blocks(straight, pick.race)))
 
 
 def _without_mti(blocks: list[dict]) -> list[dict]:
     """The stored blocks less the wall-clock column (MTI depends on the machine's load)."""
-    return [{**b, "runs": {n: {k: v for k, v in r.items() if k != "MTI"} for n, r in b["runs"].items()}}
+    return [{**b, "runs": {n: {k: v for k, v in r.items() if k != "MTI"}
+                           for n, r in b["runs"].items()}}
             for b in blocks]
 
 
 @pytest.mark.parametrize("body, message", [
     ({"confirm": {"block": 1}}, r"`confirm.block`: must be an integer >= 2"),
-    ({"confirm": {"candidate": 3}}, r"unknown key `confirm.candidate` \(did you mean `confirm.candidates`\?\)"),
-    ({"confirm": {"confidence": 1.5}}, r"`confirm.confidence`: must lie strictly between 0.5 and 1"),
-    ({"confirm": {"reference": "paper-finale"}}, r"`confirm.reference`: must be one of the study's baselines"),
+    ({"confirm": {"candidate": 3}},
+     r"unknown key `confirm.candidate` \(did you mean `confirm.candidates`\?\)"),
+    ({"confirm": {"confidence": 1.5}},
+     r"`confirm.confidence`: must lie strictly between 0.5 and 1"),
+    ({"confirm": {"reference": "paper-finale"}},
+     r"`confirm.reference`: must be one of the study's baselines"),
     ({"confirm": {"blocks": 0}}, r"`confirm.blocks`: must be an integer >= 1"),
     ({"confirm": "yes"}, r"`confirm`: must be a mapping"),
     ({"constraints": {"death_rate": 5}}, r"`constraints.death_rate`: is a share of the runs"),
@@ -197,7 +210,8 @@ def test_paired_is_scipys_ttest_rel():
     a, b = [9.1, 9.4, 8.8, 9.9, 9.0], [9.0, 9.1, 8.9, 9.2, 8.7]
     test, expected = paired(a, b, 0.9), scipy.stats.ttest_rel(a, b)
     ci = expected.confidence_interval(confidence_level=0.9)
-    assert (test.low, test.high, test.p) == pytest.approx((ci.low, ci.high, expected.pvalue), rel=1e-12)
+    expect = (ci.low, ci.high, expected.pvalue)
+    assert (test.low, test.high, test.p) == pytest.approx(expect, rel=1e-12)
     assert test.t == pytest.approx(expected.statistic, rel=1e-12)
     # A difference that never varies: scipy gives NaN; it is certain, or there is none.
     assert paired([2.0, 3.0], [1.0, 2.0]).p == 0.0 and paired([1.0, 2.0], [1.0, 2.0]).p == 1.0

@@ -102,7 +102,8 @@ def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, r
     """The issue's reproduction: Ctrl-C (SIGINT at its default) while the environments are built,
     kill -9 during a trial, then the same command: it reaps the dead trial and completes."""
     spec = load_study(str(write_study(suite=SLOW_START)))
-    url = request.getfixturevalue("pg_url") if where == "postgresql" else str(tmp_path / "s.journal")
+    url = (request.getfixturevalue("pg_url") if where == "postgresql"
+           else str(tmp_path / "s.journal"))
     args = ["--study", spec.path, "--trials", 8, "--storage", url, "-q"]
 
     proc = gw_tune_subprocess(*args, cwd=tmp_path)
@@ -198,7 +199,8 @@ def tiny_disk(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("workers", [1, 2])
-def test_full_disk_is_one_line_and_the_journal_stays_whole(workers, write_study, tiny_disk, tmp_path):
+def test_full_disk_is_one_line_and_the_journal_stays_whole(workers, write_study, tiny_disk,
+                                                           tmp_path):
     path = write_study()
     name = yaml.safe_load(path.read_text())["name"]
     url = tiny_disk / "full.journal"
@@ -240,7 +242,7 @@ def test_a_worker_in_another_pid_namespace_is_not_judged_dead(tmp_path):
         assert line.split(":")[1:3] != worker_id().split(":")[1:3]
         assert _alive(line), "a live worker of another PID namespace was judged dead"
         old_style = f"{host}:{pid}:{line.split(':')[-1]}"  # what the old id held
-        assert not _alive(old_style)  # the old rule judged it dead (pid 1/2 here is another process)
+        assert not _alive(old_style)  # the old rule judged it dead (pid 1/2 here is another one)
     finally:
         proc.kill()
         proc.wait()
@@ -343,7 +345,8 @@ def test_export_never_replaces_a_file_that_is_not_an_export(small_study, tmp_pat
     assert url.read_bytes() == stored
     target = tmp_path / "best.yaml"
     assert cli("export", "--study", name, "--storage", url, "-o", target)[0] == 0
-    assert cli("export", "--study", name, "--storage", url, "-o", target)[0] == 0  # an export: replaced
+    # an earlier export is replaced
+    assert cli("export", "--study", name, "--storage", url, "-o", target)[0] == 0
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary left
 
 
@@ -441,7 +444,8 @@ def _tiny(**changes) -> dict:
     return data
 
 
-ALIAS_BOMB = "name: bomb\nsampler:\n  name: tpe\n  options:\n    a0: &a0 [x, x, x, x, x, x, x, x, x]\n" + \
+ALIAS_BOMB = "name: bomb\nsampler:\n  name: tpe\n  options:\n" + \
+    "    a0: &a0 [x, x, x, x, x, x, x, x, x]\n" + \
     "".join(f"    a{i}: &a{i} [*a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, *a{i - 1}, "
             f"*a{i - 1}, *a{i - 1}, *a{i - 1}]\n" for i in range(1, 10))
 
@@ -453,7 +457,8 @@ HOSTILE: dict[str, object] = {  # id → YAML text, or a study mapping
     "not UTF-8": b"name: \xff\xfe\n",
     "python tag": "name: !!python/object/apply:os.system [echo hi]\n",
     "draws 1e8": _tiny(**{"suite.draws": 100_000_000}),
-    "draws beyond memory": _tiny(**{"suite.envs": ["ES1000M1000", "ES999M1000"], "suite.draws": 10}),
+    "draws beyond memory": _tiny(**{"suite.envs": ["ES1000M1000", "ES999M1000"],
+                                    "suite.draws": 10}),
     "huge grid": _tiny(**{"suite.envs": ["ES100000M5"]}),
     "duplicate envs": _tiny(**{"suite.envs": ["ES20M5"] * 3}),
     "iterations 1e12": "name: x\nsuite: {iterations: 1e12}\n",
@@ -562,7 +567,8 @@ def test_spreadsheet_formulas_are_neutralised_in_csv(tmp_path):
 
 def test_quiet_hides_library_warnings(write_study, journal, tmp_path):
     """paper-final's tau_c (3.0) lies outside this range: Optuna warns when it is enqueued."""
-    path = write_study(search={**TINY["search"], "tau_c": {"type": "float", "low": 3.2, "high": 4.0}})
+    path = write_study(search={**TINY["search"],
+                               "tau_c": {"type": "float", "low": 3.2, "high": 4.0}})
     loud = finish(["--study", path, "--trials", 2, "--storage", journal], tmp_path)
     assert loud[0] == 0 and "warning:" in loud[2] and "Traceback" not in loud[2], loud[2]
     quiet = finish(["--study", path, "--trials", 3, "--storage", journal, "-q"], tmp_path)

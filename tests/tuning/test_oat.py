@@ -62,7 +62,8 @@ def check_one_at_a_time(study: optuna.Study, spec, order: list[str]) -> None:
 # ----------------------------------------------------------------------------- the study file
 
 @pytest.mark.parametrize("options, message", [
-    ({"point": 3}, r"unknown key `sampler.options.point` \(did you mean `sampler.options.points`\?\)"),
+    ({"point": 3},
+     r"unknown key `sampler.options.point` \(did you mean `sampler.options.points`\?\)"),
     ({"points": 1}, r"`sampler.options.points`: must be an integer >= 2, got 1"),
     ({"points": 2.5}, r"`sampler.options.points`: must be an integer >= 2"),
     ({"tolerance": -0.1}, r"`sampler.options.tolerance`: must be >= 0"),
@@ -111,7 +112,8 @@ def test_first_sweep_spreads_the_points_over_the_range_with_the_current_value():
     log = grid(FloatDistribution(0.01, 1.0, log=True), 0.1, 0, 3)
     assert log[0] == 0.1 and log[1:] == [0.01, 1.0]
     assert grid(IntDistribution(1, 5), 2, 0, 5) == [2, 1, 3, 4, 5]  # <= points values: all
-    assert grid(IntDistribution(1, 10), 3, 0, 5) == [3, 1, 5, 8, 10]  # 1, 3.25, 5.5, 7.75, 10 rounded
+    # 1, 3.25, 5.5, 7.75, 10 rounded
+    assert grid(IntDistribution(1, 10), 3, 0, 5) == [3, 1, 5, 8, 10]
     assert grid(CategoricalDistribution([1, 4, 9]), 4, 0, 2) == [4, 1, 9]
     stepped = grid(FloatDistribution(0.0, 1.0, step=0.25), 0.5, 0, 3)
     assert stepped == [0.5, 0.0, 1.0]
@@ -138,7 +140,8 @@ def test_rule_feasible_first_then_lowest_mwg_mh_breaking_near_ties():
     # a much lower MWG loses to any feasible point
     assert rule.best([measured(8, 2.0), measured(9.9, 0.5, excess=1.0)], DIRECTIONS) == 0
     # MWG 1.80 vs 1.83 is a tie within 0.05: the higher MH wins
-    assert rule.best([measured(8.0, 1.80), measured(9.0, 1.83), measured(9.9, 1.90)], DIRECTIONS) == 1
+    points = [measured(8.0, 1.80), measured(9.0, 1.83), measured(9.9, 1.90)]
+    assert rule.best(points, DIRECTIONS) == 1
     # exact ties keep the first (the incumbent's point comes first)
     assert rule.best([measured(8.0, 1.8), measured(8.0, 1.8)], DIRECTIONS) == 0
     # nothing feasible: the smallest excess
@@ -162,7 +165,8 @@ def independent_incumbents(study: optuna.Study, spec, order: list[str]) -> dict[
     for step in itertools.count():
         expected[step] = incumbent.number if incumbent else None
         name = order[step % len(order)]
-        values = grid(space[name], base[name], step // len(order), spec.sampler.options.get("points", 5))
+        values = grid(space[name], base[name], step // len(order),
+                      spec.sampler.options.get("points", 5))
         points = [by_values.get(tuple(sorted({**base, name: v}.items()))) for v in values]
         if None in points:  # the step still running
             return expected
@@ -188,7 +192,8 @@ def test_each_trial_changes_its_incumbent_in_one_parameter_in_the_configured_ord
     assert [t.user_attrs[ATTR_OAT]["param"] for t in tagged][:4] == ["attentional_limit"] * 4
     assert not any(t.user_attrs[ATTR_OAT]["speculative"] for t in tagged)
     # the initial baseline is the start point's measurement: no trial repeats it
-    assert tagged[0].user_attrs[ATTR_OAT]["incumbent"] == 1 and not tagged[0].user_attrs[ATTR_OAT]["start"]
+    first = tagged[0].user_attrs[ATTR_OAT]
+    assert first["incumbent"] == 1 and not first["start"]
     # the incumbent of each step is the best of the previous step by the paper's rule
     recorded = {t.user_attrs[ATTR_OAT]["step"]: t.user_attrs[ATTR_OAT]["incumbent"] for t in tagged}
     expected = independent_incumbents(study, spec, ORDER)
@@ -213,7 +218,8 @@ def params_sequence(url: str, name: str) -> list[dict]:
     return [t.params for t in load(open_storage(url), name).trials]
 
 
-def test_same_seed_same_trials_and_a_resumed_study_continues_where_it_stopped(write_study, tmp_path):
+def test_same_seed_same_trials_and_a_resumed_study_continues_where_it_stopped(write_study,
+                                                                              tmp_path):
     """One run of 30 trials, the same again in another storage, and 11 + 19 in a third (the
     second session replays the stored trials): the same 30 points in the same order."""
     spec = load_study(str(write_study(sampler=oat(points=4))))
@@ -277,8 +283,8 @@ def test_final_space_runs_resumes_and_reports(tmp_path, cli):
 def test_running_trials_claim_their_points(write_study, journal):
     """In one process, trials asked and not yet told: a running baseline (whose params are only
     partly stored yet) and a running OAT trial both keep later proposals off their points."""
-    from tuning._objective import suggest
     from tuning._oat import oat_sampler
+    from tuning._objective import suggest
 
     spec = load_study(str(write_study(sampler=oat())))
     run_study(spec, storage_url=journal, trials=1)  # trial 0: the paper-final baseline

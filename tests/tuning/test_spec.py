@@ -45,9 +45,11 @@ def test_shipped_studies_load(name):
 def test_final_study_is_the_main_one():
     spec = load_study("final")
     assert spec.suite.envs == SUITE
-    assert [(o.metric, o.direction) for o in spec.objectives] == [("MH", "maximize"), ("MWG", "minimize")]
+    objectives = [(o.metric, o.direction) for o in spec.objectives]
+    assert objectives == [("MH", "maximize"), ("MWG", "minimize")]
     assert spec.constraints == {"death_rate": 0.10}
-    assert spec.confirm.reference == "paper-final" and spec.confirm.block * spec.confirm.blocks == 30
+    assert spec.confirm.reference == "paper-final"
+    assert spec.confirm.block * spec.confirm.blocks == 30
     searched = {p.name for p in spec.search}
     assert searched.isdisjoint({"h0", "tau_d", "fatigue"})  # the world stays fixed
     assert searched == {"tau_c", "tau_r", "attentional_limit", "stm_capacity", "ltm_capacity",
@@ -63,7 +65,8 @@ def test_shipped_list():
     ({"suite__draw": 3}, r"unknown key `suite.draw` \(did you mean `suite.draws`\?\)"),
     ({"sampler__sed": 3}, r"unknown key `sampler.sed` \(did you mean `sampler.seed`\?\)"),
     ({"objectivs": []}, r"unknown key `objectivs` \(did you mean `objectives`\?\)"),
-    ({"search__tau_c__hihg": 3}, r"unknown key `search.tau_c.hihg` \(did you mean `search.tau_c.high`\?\)"),
+    ({"search__tau_c__hihg": 3},
+     r"unknown key `search.tau_c.hihg` \(did you mean `search.tau_c.high`\?\)"),
     ({"search__tau_cc": {"type": "float", "low": 1, "high": 2}},
      r"`search.tau_cc`: unknown parameter \(did you mean `tau_c`\?\)"),
     ({"search__iterations": {"type": "int", "low": 1, "high": 2}}, r"set by `suite.iterations`"),
@@ -71,7 +74,8 @@ def test_shipped_list():
     ({"suite__draws": "3"}, r"`suite.draws`: must be an integer"),
     ({"suite__seed": -1}, r"`suite.seed`"),
     ({"suite__envs": ["ES20M5", "ES2OM5"]}, r"`suite.envs`: unknown environment 'ES2OM5'"),
-    ({"search__tau_c__low": 4.0}, r"`search.tau_c`: `low < high` must hold, but got \(low=4.0, high=4.0\)"),
+    ({"search__tau_c__low": 4.0},
+     r"`search.tau_c`: `low < high` must hold, but got \(low=4.0, high=4.0\)"),
     ({"search__tau_c__low": "a"}, r"`search.tau_c.low`: must be a finite number"),
     ({"search__tau_c__high": float("nan")}, r"`search.tau_c.high`: must be a finite number"),
     ({"search__lambda_h__low": 0.0}, r"`search.lambda_h.low`: a log range needs low > 0"),
@@ -82,7 +86,8 @@ def test_shipped_list():
     ({"search__tau_c__log": "yes"}, r"`search.tau_c.log`: must be true or false"),
     ({"search__tau_c__step": -0.1}, r"`search.tau_c.step`: must be > 0"),
     ({"search__tau_c__choices": [1, 2]}, r"applies only to categorical"),
-    ({"search__attentional_limit__step": 0.5}, r"`search.attentional_limit.step`: must be an integer"),
+    ({"search__attentional_limit__step": 0.5},
+     r"`search.attentional_limit.step`: must be an integer"),
     ({"search__tau_c": {"type": "categorical", "choices": [3.0, "high"]}},
      r"`search.tau_c.choices`: `tau_c` takes numbers, got 'high'"),
     ({"search__attentional_limit": {"type": "categorical", "choices": [1, 2.5]}},
@@ -94,12 +99,17 @@ def test_shipped_list():
      r"`objectives\[0\].metric`: unknown metric 'MHH' \(did you mean `MH`\?\)"),
     ({"objectives": [{"metric": "MH", "direction": "up"}]}, r"`objectives\[0\].direction`"),
     ({"objectives": []}, r"`objectives`: must be a non-empty list"),
-    ({"constraints": {"death": 0}}, r"`constraints.death`: unknown metric \(did you mean `deaths`\?\)"),
+    ({"constraints": {"death": 0}},
+     r"`constraints.death`: unknown metric \(did you mean `deaths`\?\)"),
     ({"constraints": {"deaths": "none"}}, r"`constraints.deaths`: must be a finite number"),
-    ({"sampler__name": "tpee"}, r"`sampler.name`: unknown sampler 'tpee' \(did you mean `tpe`\?\)"),
-    ({"baselines": ["paper-finale"]}, r"`baselines\[0\]`: unknown preset .*did you mean `paper-final`"),
-    ({"fixed": {"base": "paper-final", "fatigeu": 0.1}}, r"`fixed`: unknown parameter `fatigeu` \(did you mean `fatigue`\?\)"),
-    ({"fixed": {"base": "paper-final", "iterations": 10}}, r"`fixed.iterations`: is 10 but `suite.iterations` is 40"),
+    ({"sampler__name": "tpee"},
+     r"`sampler.name`: unknown sampler 'tpee' \(did you mean `tpe`\?\)"),
+    ({"baselines": ["paper-finale"]},
+     r"`baselines\[0\]`: unknown preset .*did you mean `paper-final`"),
+    ({"fixed": {"base": "paper-final", "fatigeu": 0.1}},
+     r"`fixed`: unknown parameter `fatigeu` \(did you mean `fatigue`\?\)"),
+    ({"fixed": {"base": "paper-final", "iterations": 10}},
+     r"`fixed.iterations`: is 10 but `suite.iterations` is 40"),
     ({"fixed": {"base": "paper-final", "tau_d": 3.0}}, r"at the low end .*tau_d < tau_c"),
     ({"selection": {"rule": "knee-point"}}, r"`selection.rule`: unknown rule"),
     ({"name": ""}, r"`name`: must be a non-empty string"),
@@ -162,7 +172,8 @@ def test_fingerprint_covers_meaning_only():
     assert parse(sampler={"name": "nsga2", "seed": 1}).fingerprint == base.fingerprint
     assert parse(suite__draws=3).fingerprint != base.fingerprint
     assert parse(search__tau_c__high=3.9).fingerprint != base.fingerprint
-    assert parse(objectives=[{"metric": "MH", "direction": "maximize"}]).fingerprint != base.fingerprint
+    one = parse(objectives=[{"metric": "MH", "direction": "maximize"}])
+    assert one.fingerprint != base.fingerprint
     assert parse(constraints={"deaths": 1}).fingerprint != base.fingerprint
 
 

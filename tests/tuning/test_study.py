@@ -1,12 +1,13 @@
-"""A tiny real study end to end, on real storages: counts, values, constraints, attrs, determinism."""
+"""A tiny real study end to end, on real storages: counts, values, constraints, attrs,
+determinism."""
 
 from __future__ import annotations
 
 import math
 
 import pandas as pd
-import scipy.stats
 import pytest
+import scipy.stats
 from optuna.trial import TrialState
 
 from agent import Params, run_suite
@@ -33,7 +34,8 @@ def test_tiny_study_end_to_end(write_study, storage_url):
         assert trial.user_attrs["agent_params"] == params.to_dict()
         direct = run_suite(params, iterations=spec.suite.iterations, draws=spec.suite.draws,
                            seed=spec.suite.seed, envs=spec.suite.envs)
-        assert trial.values == [pytest.approx(direct.MH.mean(), abs=0), pytest.approx(direct.MWG.mean(), abs=0)]
+        assert trial.values == [pytest.approx(direct.MH.mean(), abs=0),
+                                pytest.approx(direct.MWG.mean(), abs=0)]
         stored = runs_frame(trial)
         cols = ["draw", "env", "MH", "MWG", "FH", "HSD", "NI", "WGFP", "died"]
         pd.testing.assert_frame_equal(stored[cols], direct[cols], check_dtype=False)
@@ -56,7 +58,8 @@ def test_baselines_run_first_and_once(write_study, journal):
     run_study(spec, storage_url=journal, trials=4)
     run_study(spec, storage_url=journal, trials=5)  # resuming enqueues nothing again
     study = load(open_storage(journal), spec.name)
-    baselines = [(t.number, t.user_attrs.get("baseline")) for t in study.trials if "baseline" in t.user_attrs]
+    baselines = [(t.number, t.user_attrs.get("baseline"))
+                 for t in study.trials if "baseline" in t.user_attrs]
     assert baselines == [(0, "paper-final"), (1, "initial")]
     pf = Params.preset("paper-final")
     assert study.trials[0].params == pytest.approx(spec.optuna_values(pf))
@@ -79,9 +82,11 @@ def test_same_seed_same_trials(write_study, tmp_path):
         trials = load(open_storage(url), spec.name).get_trials(states=(TrialState.COMPLETE,))
         seen.append([(t.params, t.values) for t in trials])
     assert seen[0] == seen[1]
-    other = load_study(str(write_study(sampler={"name": "tpe", "seed": 4, "options": {"n_startup_trials": 3}})))
+    other = load_study(str(write_study(sampler={"name": "tpe", "seed": 4,
+                                                "options": {"n_startup_trials": 3}})))
     run_study(other, storage_url=str(tmp_path / "c.journal"), trials=8)
-    trials = load(open_storage(str(tmp_path / "c.journal")), other.name).get_trials(states=(TrialState.COMPLETE,))
+    trials = load(open_storage(str(tmp_path / "c.journal")),
+                  other.name).get_trials(states=(TrialState.COMPLETE,))
     assert [t.params for t in trials][2:] != [p for p, _ in seen[0]][2:]  # past the two baselines
 
 

@@ -1,4 +1,5 @@
-"""Processes: a SIGKILLed worker's study resumes exactly; 3 workers share PostgreSQL or the journal."""
+"""Processes: a SIGKILLed worker's study resumes exactly; 3 workers share PostgreSQL or the
+journal."""
 
 from __future__ import annotations
 
@@ -56,7 +57,8 @@ def test_sigkill_then_resume(write_study, tmp_path):
         kill_while_running(args, tmp_path, url, spec.name)
         if any(t.state == TrialState.RUNNING for t in trials_of(url, spec.name)):
             break
-    before = {t.number: t.values for t in trials_of(url, spec.name) if t.state == TrialState.COMPLETE}
+    before = {t.number: t.values
+              for t in trials_of(url, spec.name) if t.state == TrialState.COMPLETE}
     running = [t.number for t in trials_of(url, spec.name) if t.state == TrialState.RUNNING]
     assert running, "the kill left no RUNNING trial to recover"
 
@@ -119,7 +121,8 @@ def test_ctrl_c_then_resume(workers, write_study, tmp_path):
     os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130
-    assert err.strip().splitlines()[-1].startswith("Error: interrupted") and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].startswith("Error: interrupted"), err
+    assert "Traceback" not in err, err
     states = Counter(t.state for t in trials_of(url, spec.name))
     assert states[TrialState.RUNNING] == 0 and states[TrialState.FAIL] == 0
     assert states[TrialState.COMPLETE] < 60
@@ -138,7 +141,8 @@ def test_trial_killed_before_it_named_its_worker_is_reaped(write_study, tmp_path
 
     spec = load_study(str(write_study()))
     url = str(tmp_path / "orphan.journal")
-    proc = gw_tune_subprocess("--study", spec.path, "--trials", 3, "--storage", url, "-q", cwd=tmp_path)
+    proc = gw_tune_subprocess("--study", spec.path, "--trials", 3, "--storage", url, "-q",
+                              cwd=tmp_path)
     assert proc.wait(timeout=120) == 0
     study = load(open_storage(url), spec.name)
     orphan = study.ask()  # RUNNING, created by no gw-tune worker
