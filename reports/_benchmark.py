@@ -38,7 +38,7 @@ from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
 from reports._validate import validate
-from tuning import (HOLDOUT_FIRST_DRAW, ConfigError, StudySpec, load_race, load_study, paired,
+from tuning import (HOLDOUT_FIRST_DRAW, ConfigError, StudySpec, load_study, paired,
                     parse_study, run_race, run_study, trial_params)
 from tuning._confirm import NothingToConfirm
 from tuning._run import die_with_parent
@@ -272,19 +272,21 @@ def _search(job: tuple[StudySpec, str | None, int]) -> str:
 def _race(spec: StudySpec, study: optuna.Study, checkpoint: int,
           log: Callable[[str], None]) -> dict[str, Any]:
     """The race on the trials so far: its pick and the runs it made."""
+    start = time.perf_counter()
     try:
         race, pick = run_race(spec, study)
     except NothingToConfirm:  # every trial confidently over a constraint: paper-final stands in
         return {"pick": None, "race_runs": 0}
-    race = load_race(study, spec, race.id)
-    runs = sum(e.runs for e in race.entries)
-    log(f"  {spec.name}: race at {checkpoint} picks trial {pick.trial} ({runs} runs)")
+    runs = sum(e.runs for e in race.entries)  # every run of every block (drops run no more)
+    log(f"  {spec.name}: race at {checkpoint} picks trial {pick.trial} ({runs} runs, "
+        f"{time.perf_counter() - start:.1f} s)")
     return {"pick": pick.to_dict(), "race_runs": runs}
 
 
 def _holdout_phase(bench: BenchmarkSpec, storage, todo, races: dict[str, dict[str, Any]],
                    checkpoint: int, log: Callable[[str], None]) -> None:
     """Each new pick and paper-final on the held-out draws; the checkpoint record stored."""
+    start = time.perf_counter()
     problem = bench.problem
     draws = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + bench.holdout_draws)
     prepare_environments(problem.suite.envs, seed=problem.suite.seed, draws=draws)
@@ -305,7 +307,8 @@ def _holdout_phase(bench: BenchmarkSpec, storage, todo, races: dict[str, dict[st
                   "held_out": held, "runs_per_draw": len(problem.suite.envs),
                   "draws": [draws[0], draws[-1]]}
         study.set_user_attr(attr_key(checkpoint), record)
-    log(f"  held-out tests at {checkpoint}: {len(todo)} picks on {bench.holdout_draws} draws")
+    log(f"  held-out tests at {checkpoint}: {len(todo)} picks on {bench.holdout_draws} draws, "
+        f"{time.perf_counter() - start:.1f} s")
 
 
 def _reference(study: optuna.Study, spec: StudySpec) -> int:

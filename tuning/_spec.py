@@ -219,9 +219,13 @@ def resolve_study_path(study: str) -> Path:
                       f"{', '.join(names)} (or give a path to a YAML file)")
 
 
+BENCHMARK_FILES = ("benchmark.yaml",)
+"""Shipped beside the studies but not a study (`gw-tune compare --benchmark`)."""
+
+
 def shipped_studies() -> list[str]:
     return sorted(p.name[:-5] for p in resources.files("studies").iterdir()
-                  if p.name.endswith(".yaml"))
+                  if p.name.endswith(".yaml") and p.name not in BENCHMARK_FILES)
 
 
 def load_study(study: str) -> StudySpec:

@@ -15,11 +15,12 @@ import yaml
 from scipy import stats
 
 from gw_tune.cli import main
-from reports._benchmark import attr_key, load_benchmark
+from reports._benchmark import KEYS, attr_key, load_benchmark
 from reports._validate import validate
 from tests.conftest import one_line_error
 from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
-from tuning import load, open_storage, trial_params
+from tuning import load, load_study, open_storage, trial_params
+from tuning._spec import shipped_studies
 from tuning._run import stored_spec
 
 BENCH = {"name": "tb", "study": "smoke", "samplers": ["oat", "random", "tpe"], "seeds": 2,
@@ -173,3 +174,19 @@ def test_bad_benchmark_file_is_one_line_exit_2(tmp_path, cli, change, words):
 def test_benchmark_and_study_together_is_a_usage_error(tmp_path, cli):
     rc, _, err = cli("compare", "--benchmark", "studies/benchmark.yaml", "--study", "final")
     assert rc == 2 and "not both" in one_line_error(err)
+
+
+def test_the_shipped_benchmark():
+    bench = load_benchmark("studies/benchmark.yaml")
+    assert bench.problem.fingerprint == load_study("final").fingerprint  # the main study's problem
+    assert set(bench.samplers) | set(bench.skipped) == {"oat", "random", "tpe", "nsga2", "gp"}
+    assert bench.seeds == 5 and bench.checkpoints == (25, 50, 100) and bench.holdout_draws == 20
+    assert bench.race_cap == (12 + 2) * 5 * 4 * 9
+    assert [bench.budget(c) for c in bench.checkpoints] == [c * 180 + 2520 for c in (25, 50, 100)]
+    assert "benchmark" not in shipped_studies()  # beside the studies, not one of them
+
+
+def test_docs_cover_every_benchmark_key():
+    text = (Path(__file__).resolve().parents[2] / "docs" / "benchmark.md").read_text()
+    for key in KEYS:
+        assert f"| `{key}` |" in text, key

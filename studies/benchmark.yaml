@@ -1,0 +1,21 @@
+# The tuner benchmark: the paper's one-at-a-time procedure (oat) against Optuna's samplers at
+# equal budget, on the main study's problem (gw-tune compare --benchmark studies/benchmark.yaml;
+# keys: docs/benchmark.md). Measured outcome and timing: README, "Tuners at equal budget".
+name: bench
+description: >-
+  The paper's one-at-a-time procedure against Optuna's samplers at equal budget on the final
+  study's problem; every pick confirmed by the same race and tested on the same 20 held-out draws.
+study: final
+samplers: [oat, random, tpe, nsga2, gp]   # gp only where PyTorch is installed
+seeds: 5
+checkpoints: [25, 50, 100]   # complete trials, the two baselines included
+holdout_draws: 20
+options:
+  nsga2: {population_size: 20}   # the default 50 would leave 100 trials at two generations
+# A cheaper race than final's (30 candidates, 6 blocks), the same for every sampler: its 20 draws
+# (180 worlds) stay built across all the races of a checkpoint, where 30 draws (270) would not fit
+# the environment cache and every race would build its worlds again. That, and 100 trials rather
+# than 200, is what keeps the shipped benchmark within 15 minutes on 2 cores (README).
+confirm:
+  candidates: 12
+  blocks: 4
