@@ -18,6 +18,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from agent import _envstore
+from agent._errors import ConfigError
 from agent._params import ALPHA, SIGMA
 from agent._preferences import preference_layers
 from agent._text import did_you_mean
@@ -86,7 +87,7 @@ def parse_name(name: str) -> tuple[int, int]:
     """(N, m) of a name like "ES100M5"; unknown names get an error with a suggestion."""
     match = _NAME.fullmatch(name) if isinstance(name, str) else None
     if match is None or (int(match[1]) < 2 or int(match[2]) < 1):
-        raise ValueError(f"unknown environment {name!r}{did_you_mean(str(name), SUITE)}; "
+        raise ConfigError(f"unknown environment {name!r}{did_you_mean(str(name), SUITE)}; "
                          f"names are ES<side>M<magnitudes> (side >= 2), e.g. {', '.join(SUITE)}")
     return int(match[1]), int(match[2])
 
@@ -139,7 +140,7 @@ def make_environment(name: str, *, seed: int, draw: int = 0) -> Environment:
     parse_name(name)
     for label, value in (("seed", seed), ("draw", draw)):
         if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
-            raise ValueError(f"`{label}` must be a non-negative integer, got {value!r}")
+            raise ConfigError(f"`{label}` must be a non-negative integer, got {value!r}")
     key = (name, int(seed), int(draw))
     with _LOCK:
         if key in _CACHE:

@@ -6,6 +6,7 @@ skip the switched-off parts (a predictable branch each), so the full model (mask
 
 from __future__ import annotations
 
+from agent._errors import ConfigError
 from agent._text import did_you_mean
 
 NO_STM = 1
@@ -43,7 +44,7 @@ ABLATIONS: tuple[str, ...] = VARIANTS[1:]
 def variant_flags(name: str) -> int:
     """The mask of a variant's name; an unknown name is a ValueError with a suggestion."""
     if name not in FLAGS:
-        raise ValueError(f"unknown variant {name!r}{did_you_mean(str(name), VARIANTS)}; "
+        raise ConfigError(f"unknown variant {name!r}{did_you_mean(str(name), VARIANTS)}; "
                          f"the variants are {', '.join(VARIANTS)}")
     return FLAGS[name]
 

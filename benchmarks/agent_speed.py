@@ -25,8 +25,7 @@ import sys
 import tempfile
 import time
 
-from agent import SUITE, Params, make_environment, run_suite, simulate
-from agent._environment import build_environment
+from agent import SUITE, Params, build_environment, make_environment, run_suite, simulate
 
 TARGETS = {"steps_per_s_m5": 1_000_000, "steps_per_s_m100": 500_000, "cost_ratio_m100_m5": 3.0,
            "suite_pass_ms": 30.0, "build_nine_s": 2.0, "prepare_180_cold_s": 3.0,
@@ -37,7 +36,7 @@ TARGETS = {"steps_per_s_m5": 1_000_000, "steps_per_s_m100": 500_000, "cost_ratio
 # machine's load moves the wall time (on 2 cores one busy neighbour takes half of it).
 _PREPARE = """
 import json, os, resource, time
-from agent._environment import prepare_environments
+from agent import prepare_environments
 from tuning import load_study
 
 def machine_cpu():
@@ -153,3 +152,12 @@ def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
             "max_wall_s": max(walls), "median_cpu_s": statistics.median(r["cpu_s"] for r in rows),
             "median_others_cpu_s": statistics.median(r["others_cpu_s"] for r in rows),
             "peak_rss_mb": max(r["peak_rss_mb"] for r in rows), "runs": rows}
+
+
+def _build_nine(draw: int) -> None:
+    for name in SUITE:
+        build_environment(name, seed=99, draw=draw)
+
+
+if __name__ == "__main__":
+    main()

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
+from typing import Any
 
-from gw_tune._base import UsageError, check_suite_size, command, log, read_storage
+from gw_tune._base import command, emit, log, read_storage, records, usage_error
 
 
-def _stored(args: argparse.Namespace):
-    """(study, its stored spec, the chosen trial) for report, validate and export."""
+def _stored(args: argparse.Namespace) -> tuple[Any, Any, Any]:
+    """(study, its stored spec, the chosen trial) for report, validate, export and ablate."""
     from reports import choice_text, choose
 
     study, spec = _stored_study(args, args.study, args.storage)
@@ -20,22 +19,18 @@ def _stored(args: argparse.Namespace):
     return study, spec, chosen
 
 
-def _stored_study(args: argparse.Namespace, name: str, url: str | None):
+def _stored_study(args: argparse.Namespace, name: str, url: str | None) -> tuple[Any, Any]:
     """(study, its stored spec) of study `name` in the storage at `url`."""
-    from tuning import load
-    from tuning._run import stored_spec
+    from tuning import load, stored_spec
 
     study = load(read_storage(args, url), name)  # StudyNotFound: one line, exit 1
-    try:
-        return study, stored_spec(study)
-    except ValueError as exc:
-        raise RuntimeError(str(exc)) from None
+    return study, stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
 
 
 @command
 def cmd_report(args: argparse.Namespace) -> int:
     """Write a study's report directory (CSV tables, PNG plots, index.html) and print its path."""
-    from reports._report import write_report
+    from reports import write_report
 
     study, spec, chosen = _stored(args)
     out = Path(args.out) if args.out else Path("runs") / study.study_name / "report"
@@ -54,27 +49,26 @@ def cmd_report(args: argparse.Namespace) -> int:
 @command
 def cmd_validate(args: argparse.Namespace) -> int:
     """Re-run the chosen set and the paper's sets on fresh draws the study never used."""
-    import pandas as pd
-
-    from reports._validate import validate
+    from reports import validate
     from tuning import trial_params
 
-    if args.draws < 2:
-        raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
     study, spec, chosen = _stored(args)
-    check_suite_size(spec.suite.envs, args.draws, args.seed or 0)
     result = validate(spec, trial_params(chosen), draws=args.draws, seed=args.seed)
     log(args, f"study `{study.study_name}`, trial {chosen.number}: held-out draws "
         f"{result.draws[0]}-{result.draws[-1]} of seed {result.seed} (the search used draws 0-"
         f"{spec.suite.draws - 1}, the confirmation race draws from 100000)")
-    if args.format == "json":
-        print(json.dumps({"study": study.study_name, "trial": chosen.number, "seed": result.seed,
-                          "draws": list(result.draws),
-                          "per_draw": result.per_draw.to_dict(orient="records"),
-                          "differences": result.differences.to_dict(orient="records"),
-                          "death_rates": result.death_rates.to_dict(orient="records"),
-                          "sentence": result.sentence}, indent=2))
-        return 0
+    emit(args, {"study": study.study_name, "trial": chosen.number, "seed": result.seed,
+                "draws": list(result.draws),
+                "per_draw": result.per_draw.to_dict(orient="records"),
+                "differences": result.differences.to_dict(orient="records"),
+                "death_rates": result.death_rates.to_dict(orient="records"),
+                "sentence": result.sentence}, lambda: _validation_table(result))
+    return 0
+
+
+def _validation_table(result: Any) -> None:
+    import pandas as pd
+
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print(result.per_draw.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
         print("\nchosen − paper-final, paired over draws (two-sided t-test, 95 % CI):")
@@ -82,37 +76,33 @@ def cmd_validate(args: argparse.Namespace) -> int:
         print("\ndeath rates (exact 95 % CI):")
         print(result.death_rates.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
     print(f"\n{result.sentence}")
-    return 0
 
 
 @command
 def cmd_compare(args: argparse.Namespace) -> int:
     """Put stored studies side by side: each one's pick tested on held-out draws against paper-final."""
-    from reports._compare import Entry, compare, labels, write_comparison
+    from reports import CompareEntry, check_draws, compare, comparison_labels, write_comparison
     from tuning import describe
 
     if args.benchmark:
         return _benchmark(args)
     if not args.study:
-        raise UsageError("give the studies to compare: --study A --study B, or --benchmark "
-                         "FILE.yaml (see --help)")
-    if args.draws < 2:
-        raise UsageError(f"--draws must be >= 2 (a confidence interval needs two), got {args.draws}")
+        raise usage_error("give the studies to compare: --study A --study B, or --benchmark "
+                          "FILE.yaml (see --help)")
+    check_draws(args.draws)  # before the studies are looked up
     urls = args.storage or [None]
     if len(urls) == 1:
         urls = urls * len(args.study)
     if len(urls) != len(args.study):
-        raise UsageError(f"give one --storage for every study, or one for all: got {len(urls)} "
-                         f"for {len(args.study)} studies")
-    loaded = [_stored_study(args, name, url) for name, url in zip(args.study, urls)]
-    for _, spec in loaded:
-        check_suite_size(spec.suite.envs, args.draws, spec.suite.seed)
+        raise usage_error(f"give one --storage for every study, or one for all: got {len(urls)} "
+                          f"for {len(args.study)} studies")
+    loaded = [_stored_study(args, name, url) for name, url in zip(args.study, urls, strict=True)]
     wheres = [describe(url) for url in urls]
-    entries = [Entry(label, study, spec, where) for label, (study, spec), where
-               in zip(labels(args.study, wheres), loaded, wheres)]
+    entries = [CompareEntry(label, study, spec, where) for label, (study, spec), where
+               in zip(comparison_labels(args.study, wheres), loaded, wheres, strict=True)]
     result = compare(entries, draws=args.draws, log=lambda m: log(args, m))
     if args.format:
-        _print_table(result.table, args.format)
+        _print_table(args, result.table)
         return 0
     out = Path(args.out) if args.out else Path("runs") / "compare"
     try:
@@ -125,21 +115,19 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _benchmark(args: argparse.Namespace) -> int:
     """`compare --benchmark FILE.yaml`: run or resume the tuner benchmark, then write or print it."""
+    import sys
     import time
 
-    from reports._benchmark import analyse, load_benchmark, run_benchmark, write_benchmark
-    from tuning import ConfigError, describe
+    from reports import analyse_benchmark, load_benchmark, run_benchmark, write_benchmark
+    from tuning import describe
 
     if args.study:
-        raise UsageError("--benchmark runs its own studies: give --study or --benchmark, not both")
+        raise usage_error("--benchmark runs its own studies: give --study or --benchmark, not both")
     if args.storage and len(args.storage) > 1:
-        raise UsageError("--benchmark keeps its studies in one storage: give --storage once")
+        raise usage_error("--benchmark keeps its studies in one storage: give --storage once")
     url = args.storage[0] if args.storage else None
-    try:
-        bench = load_benchmark(args.benchmark)
-        where = describe(url)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    bench = load_benchmark(args.benchmark)
+    where = describe(url)
     for sampler in bench.skipped:
         log(args, f"{sampler} is left out: it needs PyTorch (pip install -e '.[gp]')")
     log(args, f"benchmark `{bench.name}` ({args.benchmark}): {len(bench.studies())} studies in "
@@ -147,17 +135,15 @@ def _benchmark(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     try:
         found = run_benchmark(bench, url, log=lambda m: log(args, m))
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
     except KeyboardInterrupt:
         print("Error: interrupted; what finished is stored: run the same command to continue",
               file=sys.stderr)
         return 130
-    result = analyse(bench, found)
+    result = analyse_benchmark(bench, found)
     seconds = time.perf_counter() - start
     log(args, f"benchmark `{bench.name}`: {seconds:.1f} s")
     if args.format:
-        _print_table(result.table, args.format)
+        _print_table(args, result.table)
         return 0
     out = Path(args.out) if args.out else Path("runs") / bench.name
     try:
@@ -168,27 +154,24 @@ def _benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_table(table, fmt: str) -> None:
-    """A comparison table on stdout: csv, json records, or one column per study (table)."""
+def _print_table(args: argparse.Namespace, table: Any) -> None:
+    """A comparison table on stdout: csv, json or yaml records (full precision, NaN as null), or
+    one column per study (table)."""
     import pandas as pd
 
-    if fmt == "csv":
-        print(table.to_csv(index=False), end="")
-    elif fmt == "json":  # full precision; NaN as null
-        records = table.astype(object).where(table.notna(), None).to_dict(orient="records")
-        print(json.dumps(records, indent=2, default=lambda v: v.item()))
-    else:
+    def transposed() -> None:
         with pd.option_context("display.width", 250, "display.max_columns", 50,
                                "display.max_rows", 200, "display.max_colwidth", 60):
             print(table.set_index(table.columns[0]).T.to_string(
                 float_format=lambda x: f"{x:.4f}"))
 
+    emit(args, records(table), transposed, rows=table)
+
 
 @command
 def cmd_export(args: argparse.Namespace) -> int:
     """Write the chosen parameter set (with its provenance) as a YAML file."""
-    from reports import export_document
-    from reports._export import RefusedOutput, write_export
+    from reports import export_document, write_export
 
     study, _, chosen = _stored(args)
     text = export_document(study, chosen)
@@ -196,9 +179,7 @@ def cmd_export(args: argparse.Namespace) -> int:
         print(text, end="")
         return 0
     try:
-        write_export(Path(args.output), text)
-    except RefusedOutput as exc:
-        raise UsageError(str(exc)) from None
+        write_export(Path(args.output), text)  # RefusedOutput: a ConfigError, exit 2
     except OSError as exc:
         raise RuntimeError(f"cannot write {args.output}: {exc.strerror or exc}") from None
     log(args, f"trial {chosen.number} of study `{study.study_name}` written to {args.output}")
@@ -213,14 +194,14 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     try:
         import optuna_dashboard
     except ImportError:
-        raise UsageError("`gw-tune dashboard` needs the `dashboard` extra (optuna-dashboard): "
-                         "pip install -e '.[dashboard]'") from None
+        raise usage_error("`gw-tune dashboard` needs the `dashboard` extra (optuna-dashboard): "
+                          "pip install -e '.[dashboard]'") from None
 
     from gw_tune._dashboard import read_only
     from tuning import load
 
     if not 0 < args.port < 65536:
-        raise UsageError(f"--port must be between 1 and 65535, got {args.port}")
+        raise usage_error(f"--port must be between 1 and 65535, got {args.port}")
     storage = read_storage(args)
     study_id = load(storage, args.study)._study_id  # StudyNotFound: one line, exit 1
 

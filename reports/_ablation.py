@@ -22,7 +22,8 @@ import numpy as np
 import pandas as pd
 
 from agent import ABLATIONS, SUITE, Params, suite_runs, variant_flags
-from tuning import HOLDOUT_FIRST_DRAW, holm_adjusted, paired, rate_interval
+from tuning import (HOLDOUT_FIRST_DRAW, ConfigError, check_options, holm_adjusted, paired,
+                    rate_interval)
 
 COMPARED: dict[str, str] = {"MH": "maximize", "MWG": "minimize", "death rate": "minimize"}
 """The metrics compared, each with the direction that is better."""
@@ -87,7 +88,10 @@ def ablate(params: Params, *, draws: int, seed: int = 0, first_draw: int = HOLDO
     """
     variants = check_variants(variants)
     if draws < 2:
-        raise ValueError(f"`draws` must be >= 2 for a paired interval, got {draws}")
+        raise ConfigError(f"--draws must be >= 2 (a paired interval needs two), got {draws}")
+    if first_draw < 0:
+        raise ConfigError(f"--first-draw must be >= 0, got {first_draw}")
+    check_options(envs, draws, seed)
     T = params.iterations if iterations is None else iterations
     models = (FULL, *variants)
     frames = []
@@ -111,14 +115,17 @@ def ablate(params: Params, *, draws: int, seed: int = 0, first_draw: int = HOLDO
 def check_variants(names: Sequence[str]) -> tuple[str, ...]:
     """The variants to compare, checked: known names (with a suggestion), each once, not `full`."""
     if not names:
-        raise ValueError("give at least one variant to compare with the full model")
+        raise ConfigError("--variants: give at least one variant to compare with the full model")
     for name in names:
         if name == FULL:
-            raise ValueError("`full` is what every variant is compared with; list only variants "
-                             f"that switch something off: {', '.join(ABLATIONS)}")
-        variant_flags(name)
+            raise ConfigError("--variants: `full` is what every variant is compared with; list "
+                              f"only variants that switch something off: {', '.join(ABLATIONS)}")
+        try:
+            variant_flags(name)
+        except ConfigError as exc:
+            raise ConfigError(f"--variants: {exc}") from None
     if len(set(names)) != len(names):
-        raise ValueError(f"each variant once, please: got {', '.join(names)}")
+        raise ConfigError(f"--variants: each variant once, please: got {', '.join(names)}")
     return tuple(names)
 
 

@@ -30,23 +30,16 @@ from typing import Any
 import optuna
 import pandas as pd
 
-from agent import Params, prepare_environments
-from agent._kernel import warm_up
-from agent._text import did_you_mean
-from agent._yaml import load_yaml_file
+from agent import Params, did_you_mean, load_yaml_file, prepare_environments, warm_up
 from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
 from reports._validate import validate
-from tuning import (HOLDOUT_FIRST_DRAW, ConfigError, StudySpec, load_study, paired,
-                    parse_study, run_race, run_study, trial_params)
-from tuning._confirm import NothingToConfirm
-from tuning._run import die_with_parent
-from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, SAMPLERS, resolve_study_path
-from tuning._stats import holm
-from tuning._storage import open_storage
-
-ATTR_PREFIX = "benchmark:"
+from tuning import (CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, HOLDOUT_FIRST_DRAW, SAMPLERS,
+                    ConfigError, NothingToConfirm, StudySpec, baseline_trial, benchmark_record,
+                    die_with_parent, holm, load_race, load_study, open_storage, paired,
+                    parse_study, resolve_study_path, run_race, run_study, trial_params,
+                    write_benchmark_record)
 KEYS = ("name", "description", "study", "samplers", "seeds", "checkpoints", "holdout_draws",
         "options", "confirm")
 SEEDLESS = ("oat",)
@@ -192,10 +185,6 @@ def _without_unavailable(bench: BenchmarkSpec) -> BenchmarkSpec:
 
 # ----------------------------------------------------------------------------- running
 
-def attr_key(checkpoint: int) -> str:
-    return f"{ATTR_PREFIX}{checkpoint}"
-
-
 def run_benchmark(bench: BenchmarkSpec, storage_url: str | None, *,
                   log: Callable[[str], None] = lambda _: None) -> list[dict[str, Any]]:
     """Run (or resume) every study to every checkpoint; the stored checkpoint records."""
@@ -204,7 +193,7 @@ def run_benchmark(bench: BenchmarkSpec, storage_url: str | None, *,
     warm_up()  # load the kernel here once: the race's forked block runners inherit it
     for checkpoint in bench.checkpoints:
         todo = [(sampler, seed, spec) for sampler, seed, spec in studies
-                if attr_key(checkpoint) not in _attrs(storage, spec)]
+                if benchmark_record(_attrs(storage, spec), checkpoint) is None]
         if not todo:
             log(f"checkpoint {checkpoint}: stored for all {len(studies)} studies")
             continue
@@ -306,18 +295,16 @@ def _holdout_phase(bench: BenchmarkSpec, storage, todo, races: dict[str, dict[st
                   "search": dict(zip(metrics, trials[number].values)),
                   "held_out": held, "runs_per_draw": len(problem.suite.envs),
                   "draws": [draws[0], draws[-1]]}
-        study.set_user_attr(attr_key(checkpoint), record)
+        write_benchmark_record(study, checkpoint, record)
     log(f"  held-out tests at {checkpoint}: {len(todo)} picks on {bench.holdout_draws} draws, "
         f"{time.perf_counter() - start:.1f} s")
 
 
 def _reference(study: optuna.Study, spec: StudySpec) -> int:
     """The trial of the race's reference baseline (what stands when nothing can be confirmed)."""
-    from tuning._objective import ATTR_BASELINE
-
-    for t in study.get_trials(deepcopy=False):
-        if t.user_attrs.get(ATTR_BASELINE) == spec.confirm.reference:
-            return t.number
+    reference = baseline_trial(study, spec.confirm.reference or "")
+    if reference is not None:
+        return reference.number
     raise RuntimeError(f"study `{study.study_name}` has no trial of its reference baseline")
 
 
@@ -326,8 +313,8 @@ def records(bench: BenchmarkSpec, storage) -> list[dict[str, Any]]:
     out = []
     for sampler, seed, spec in bench.studies():
         attrs = _attrs(storage, spec)
-        out += [{**attrs[attr_key(c)], "study": spec.name} for c in bench.checkpoints
-                if attr_key(c) in attrs]
+        found = [benchmark_record(attrs, c) for c in bench.checkpoints]
+        out += [{**record, "study": spec.name} for record in found if record is not None]
     return out
 
 

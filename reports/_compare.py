@@ -22,9 +22,8 @@ from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
 from reports._selection import choose
-from reports._validate import DEFAULT_DRAWS, Validation, validate
-from tuning import feasible, metric_names, stored_pick, trial_params
-from tuning._spec import StudySpec
+from reports._validate import DEFAULT_DRAWS, Validation, check_validation, validate
+from tuning import StudySpec, feasible, metric_names, stored_pick, trial_params
 
 DPI = 110
 
@@ -61,6 +60,8 @@ def labels(names: Sequence[str], wheres: Sequence[str]) -> list[str]:
 def compare(entries: Sequence[Entry], *, draws: int = DEFAULT_DRAWS,
             log: Callable[[str], None] = lambda _: None) -> Comparison:
     """Choose and test each study's pick on `draws` held-out draws; tabulate."""
+    for entry in entries:  # every study's sizes, before the first one runs
+        check_validation(entry.spec, draws)
     rows, differences, sentences, histories = [], {}, {}, []
     for entry in entries:
         chosen = choose(entry.study, entry.spec.selection)

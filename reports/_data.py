@@ -1,39 +1,56 @@
-"""The report's tables, computed from the stored study (nothing here draws or re-runs a trial)."""
+"""The report's tables and the figures' data, computed from the stored study (nothing here draws
+or re-runs a trial; `_plots` draws what these return)."""
 
 from __future__ import annotations
 
-from typing import Any
+import dataclasses
+import warnings
 
 import optuna
 import pandas as pd
+from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
+from reports._hypervolume import hypervolume_history
 from reports._paper import published_table
+from reports._selection import rule_text
 from reports._tables import paper_table
-from tuning import evaluate, feasible, metric_names, runs_frame
-from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_PARAMS, ATTR_WALL
-from tuning._spec import StudySpec
+from tuning import (StudySpec, baseline_name, evaluate, fail_reason, feasible, metric_names,
+                    runs_frame, summary, trial_with_params, wall_time)
 
 PAPER_SETS = ("initial", "paper-final")
 
 
 def trials_table(study: optuna.Study) -> pd.DataFrame:
-    """Every trial: number, state, parameters, objective and constraint values, feasible, duration."""
-    rows = []
-    names = metric_names(study)
-    for t in study.get_trials(deepcopy=False):
-        row: dict[str, Any] = {"number": t.number, "state": t.state.name}
-        row.update({f"param:{k}": v for k, v in t.params.items()})
-        row.update({name: (t.values[i] if t.values else None) for i, name in enumerate(names)})
-        row.update({f"constraint:{k}": v for k, v in t.constraints.items()})
-        row["feasible"] = feasible(t)
-        row["duration_s"] = t.duration.total_seconds() if t.duration else None
-        row["objective_s"] = t.user_attrs.get(ATTR_WALL)
-        row["baseline"] = t.user_attrs.get(ATTR_BASELINE)
-        row["fail_reason"] = t.user_attrs.get(ATTR_FAIL)
-        rows.append(row)
-    return pd.DataFrame(rows)
+    """Every trial: number, state, parameters, objective and constraint values, feasible, duration,
+    time in the objective, baseline, failure reason.
+
+    Optuna's `trials_dataframe` with the report's column names (`param:NAME`, the objectives'
+    names, `constraint:NAME`), and gw-tune's own attrs beside it.
+    """
+    frame = study.trials_dataframe(attrs=("number", "state", "params", "values", "constraints",
+                                          "duration"))
+    if frame.empty:
+        return frame
+    frame = frame.rename(columns=_report_names(study, frame.columns))
+    frame["duration_s"] = pd.to_timedelta(frame.pop("duration")).dt.total_seconds()
+    trials = {t.number: t for t in study.get_trials(deepcopy=False)}
+    for column, value in (("feasible", feasible), ("objective_s", wall_time),
+                          ("baseline", baseline_name), ("fail_reason", fail_reason)):
+        frame[column] = [value(trials[n]) for n in frame["number"]]
+    return frame
+
+
+def _report_names(study: optuna.Study, columns: pd.Index) -> dict[str, str]:
+    """trials_dataframe's column names → the report's (`values_MH` or `values_0` → `MH`, …)."""
+    names = {f"values_{key}": name for i, name in enumerate(metric_names(study))
+             for key in (i, name)}
+    for column in columns:
+        for prefix, short in (("params_", "param:"), ("constraints_", "constraint:")):
+            if column.startswith(prefix):
+                names[column] = short + column.removeprefix(prefix)
+    return names
 
 
 def pareto_table(study: optuna.Study, chosen: FrozenTrial) -> pd.DataFrame:
@@ -42,7 +59,7 @@ def pareto_table(study: optuna.Study, chosen: FrozenTrial) -> pd.DataFrame:
     rows = [{"number": t.number, "chosen": t.number == chosen.number,
              **{n: t.values[i] for i, n in enumerate(names)},
              **{f"constraint:{k}": v for k, v in t.constraints.items()},
-             "baseline": t.user_attrs.get(ATTR_BASELINE), **t.params} for t in study.best_trials]
+             "baseline": baseline_name(t), **t.params} for t in study.best_trials]
     table = pd.DataFrame(rows, columns=["number", "chosen", *names] if not rows else None)
     if rows:
         maximize = study.directions[0] == optuna.study.StudyDirection.MAXIMIZE
@@ -59,10 +76,8 @@ def paper_runs(study: optuna.Study, spec: StudySpec, preset: str) -> pd.DataFram
     """A paper set's runs on the study's draws: a stored trial with exactly those parameters
     (in the main study, the paper-final baseline), else simulated now with the study's seeds."""
     params = paper_set(spec, preset)
-    for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-        if t.user_attrs.get(ATTR_PARAMS) == params.to_dict():
-            return runs_frame(t)
-    return evaluate(spec, params)[0]
+    stored = trial_with_params(study, params)
+    return runs_frame(stored) if stored is not None else evaluate(spec, params)[0]
 
 
 def environment_tables(study: optuna.Study, spec: StudySpec,
@@ -78,8 +93,6 @@ def environment_tables(study: optuna.Study, spec: StudySpec,
 
 def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
     """Key facts: fingerprint, provenance, counts by state, sampler, elapsed time."""
-    from tuning import summary
-
     info = summary(study)
     prov = info["provenance"] or {}
     trials = study.get_trials(deepcopy=False)
@@ -96,8 +109,7 @@ def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
                   f"T = {spec.suite.iterations}, seed {spec.suite.seed}"),
         ("sampler", f"{spec.sampler.name} (seed {spec.sampler.seed}"
                     + (f", {spec.sampler.options}" if spec.sampler.options else "") + ")"),
-        ("selection", f"{spec.selection.rule}" + (f" (margin {spec.selection.margin:g})"
-                                                   if spec.selection.rule == "mh-margin" else "")),
+        ("selection", rule_text(spec)),
         ("trials", ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v) or "none"),
         ("elapsed", f"{elapsed:.1f} s from first start to last finish" if elapsed else "-"),
         ("trial time", f"{busy:.1f} s summed over trials"),
@@ -109,3 +121,59 @@ def summary_table(study: optuna.Study, spec: StudySpec) -> pd.DataFrame:
         ("command", str(prov.get("command"))),
     ]
     return pd.DataFrame(rows, columns=["item", "value"])
+
+
+# ----------------------------------------------------------------------------- the figures' data
+
+def objectives(study: optuna.Study) -> list[tuple[str, str]]:
+    """(name, "maximize" or "minimize") of each objective, in order."""
+    return [(name, "maximize" if d == StudyDirection.MAXIMIZE else "minimize")
+            for name, d in zip(metric_names(study), study.directions)]
+
+
+def pareto_points(study: optuna.Study, chosen: FrozenTrial,
+                  baselines: dict[str, FrozenTrial]) -> pd.DataFrame:
+    """One row per COMPLETE trial: its number, objective values, whether it is feasible, on the
+    feasible Pareto front (`best_trials`) or the chosen trial, and the baseline it is (if one)."""
+    names = metric_names(study)
+    front = {t.number for t in study.best_trials}
+    baseline_of = {t.number: name for name, t in baselines.items()}
+    rows = [{"number": t.number, **dict(zip(names, t.values)), "feasible": feasible(t),
+             "front": t.number in front, "chosen": t.number == chosen.number,
+             "baseline": baseline_of.get(t.number)}
+            for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))]
+    return pd.DataFrame(rows, columns=["number", *names, "feasible", "front", "chosen", "baseline"])
+
+
+@dataclasses.dataclass(frozen=True)
+class History:
+    trials: pd.DataFrame
+    """One row per COMPLETE trial: number, feasible, each objective's value and, on feasible rows,
+    `best NAME`: the best feasible value so far."""
+    hypervolume: pd.DataFrame
+    """number, hypervolume: of the feasible front after each trial (empty unless two objectives)."""
+
+
+def history_data(study: optuna.Study) -> History:
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    trials = pd.DataFrame({"number": [t.number for t in complete],
+                           "feasible": [feasible(t) for t in complete]})
+    for i, (name, direction) in enumerate(objectives(study)):
+        trials[name] = [t.values[i] for t in complete]
+        ok = trials.loc[trials["feasible"], name]
+        trials[f"best {name}"] = ok.cummax() if direction == "maximize" else ok.cummin()
+    numbers, volumes = hypervolume_history(study)
+    return History(trials, pd.DataFrame({"number": numbers, "hypervolume": volumes}))
+
+
+def importance_data(study: optuna.Study) -> pd.DataFrame:
+    """Parameter importance per objective (PED-ANOVA; maximised objectives negated first, since it
+    assumes lower is better)."""
+    columns = {}
+    for i, (name, direction) in enumerate(objectives(study)):
+        sign = -1.0 if direction == "maximize" else 1.0
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            columns[name] = optuna.importance.get_param_importances(
+                study, target=lambda t, i=i, sign=sign: sign * t.values[i])
+    return pd.DataFrame(columns).fillna(0.0)

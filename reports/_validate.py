@@ -15,7 +15,7 @@ import pandas as pd
 
 from agent import METRICS, Params, prepare_environments, run_suite
 from reports._data import PAPER_SETS, paper_set
-from tuning import HOLDOUT_FIRST_DRAW, StudySpec, paired, rate_interval
+from tuning import HOLDOUT_FIRST_DRAW, ConfigError, StudySpec, check_options, paired, rate_interval
 
 COLUMNS = (*METRICS, "deaths")
 DEFAULT_DRAWS = 20
@@ -41,9 +41,8 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
              seed: int | None = None) -> Validation:
     """Run the chosen set and the paper's sets on `draws` held-out draws (numbered from 200,000
     of the study's suite seed, or of `seed`) and test chosen against paper-final."""
-    if draws < 2:
-        raise ValueError(f"`draws` must be >= 2 for a confidence interval, got {draws}")
     seed = spec.suite.seed if seed is None else seed
+    check_validation(spec, draws, seed)
     numbers = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + draws)
     prepare_environments(spec.suite.envs, seed=seed, draws=numbers)
     sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}
@@ -62,6 +61,18 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
                       _sentence(differences, spec, draws, rates))
 
 
+def check_draws(draws: int) -> None:
+    """A held-out test needs at least two draws (for its interval)."""
+    if draws < 2:
+        raise ConfigError(f"--draws must be >= 2 (a confidence interval needs two), got {draws}")
+
+
+def check_validation(spec: StudySpec, draws: int, seed: int | None = None) -> None:
+    """What `validate` refuses: too few draws, or more than the suite's limits allow."""
+    check_draws(draws)
+    check_options(spec.suite.envs, draws, spec.suite.seed if seed is None else seed)
+
+
 def _rate_row(name: str, deaths: int, runs: int) -> dict[str, object]:
     low, high = rate_interval(deaths, runs, CONFIDENCE)
     return {"set": name, "deaths": deaths, "runs": runs, "death rate": deaths / runs,
@@ -77,12 +88,10 @@ def _paired(per_draw: pd.DataFrame, spec: StudySpec) -> pd.DataFrame:
         if column == "MTI":  # a speed figure: it depends on run order and load, not on the set
             continue
         test = paired(a[column], b[column], CONFIDENCE)
-        diff = (a[column] - b[column]).to_numpy(dtype=float)
-        p = 2 * min(test.p_greater(), paired(b[column], a[column]).p_greater())
         row = {"metric": column, "chosen": float(a[column].mean()),
                "paper-final": float(b[column].mean()), "difference": test.mean,
-               "sd": float(diff.std(ddof=1)), "ci95_low": test.low, "ci95_high": test.high,
-               "p": min(p, 1.0), "draws": test.n}
+               "sd": float((a[column] - b[column]).std()), "ci95_low": test.low, "ci95_high": test.high,
+               "p": test.p, "draws": test.n}
         if column in directions:
             row["objective"] = directions[column]
             row["verdict"] = _verdict(test.low, test.high, directions[column])

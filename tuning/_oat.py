@@ -31,7 +31,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
 from tuning._spec import ParamSpec, StudySpec
-from tuning._storage import ATTR_RETRY_OF
+from tuning import _schema as schema
 
 PAPER_ORDER: tuple[str, ...] = ("fatigue", "h0", "tau_r", "tau_c", "attentional_limit",
                                 "stm_capacity", "beta_s", "ltm_capacity", "beta_l", "lambda_l",
@@ -44,8 +44,6 @@ DEFAULT_TOLERANCE = 0.02
 between blocks of 20 draws, benchmarks/objective_noise.py)."""
 SHRINK = 0.5
 """Sweep s tries its points over a window of (1/2)^s of the range around the incumbent."""
-ATTR_OAT = "oat"
-"""Trial user attr: which step proposed the trial, and its incumbent."""
 MAX_STEPS = 100_000
 CLAIM_WAIT = 5.0
 
@@ -195,7 +193,7 @@ def _point(trial: FrozenTrial) -> dict[str, Any]:
     waits, or the proposal it was tagged with while its params are being set."""
     if trial.state == TrialState.COMPLETE:
         return trial.params
-    tag = trial.user_attrs.get(ATTR_OAT)
+    tag = schema.oat_tag(trial)
     if tag:
         return {**tag["base"], tag["param"]: tag["value"]}
     return trial.system_attrs.get("fixed_params") or trial.params  # params: maybe still partial
@@ -214,7 +212,7 @@ class _Index:
         complete: dict[str, FrozenTrial] = {}
         taken: set[str] = set()
         failed: set[str] = set()
-        retried = {t.user_attrs[ATTR_RETRY_OF] for t in trials if ATTR_RETRY_OF in t.user_attrs}
+        retried = {schema.retry_of(t) for t in trials} - {None}
         for t in trials:
             if t.number == exclude or t.number in retried:  # a dead worker's: its retry counts
                 continue
@@ -302,7 +300,7 @@ class OATSampler(optuna.samplers.BaseSampler):
             return {k: v for k, v in proposal.params.items() if k not in fixed}
         tag = {**proposal.tag(), "value": proposal.params[proposal.param]}
         # Tagged before its params are stored, so other workers see the point as taken.
-        study._storage.set_trial_user_attr(trial._trial_id, ATTR_OAT, tag)  # noqa: SLF001
+        schema.record_oat_tag(study, trial, tag)
         return proposal.params
 
     def propose(self, study: optuna.Study, number: int) -> Proposal:

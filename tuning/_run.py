@@ -11,7 +11,6 @@ import signal
 import sys
 import threading
 import time
-import warnings
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -20,27 +19,15 @@ import optuna
 from optuna.study import MaxTrialsCallback
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import Params
-from agent._environment import prepare_environments
-from agent._kernel import warm_up
+from agent import Params, prepare_environments, warm_up
+from tuning import _schema as schema
 from tuning._oat import oat_sampler, start_values
-from tuning._objective import ATTR_BASELINE, ATTR_FAIL, ATTR_WALL, make_objective
+from tuning._objective import make_objective
 from tuning._provenance import provenance
-from tuning._spec import ConfigError, SamplerSpec, StudySpec, parse_study
-from tuning._storage import (SESSION_PREFIX, SESSION_WORKERS, open_storage, reap_dead_trials,
-                             worker_id)
+from tuning._spec import ConfigError, SamplerSpec, StudySpec
+from tuning._storage import describe, open_storage, reap_dead_trials, worker_id
 
-ATTR_FINGERPRINT = "fingerprint"
-ATTR_SPEC = "spec"
-ATTR_PROVENANCE = "provenance"
-ATTR_BASELINES_ENQUEUED = "baselines_enqueued"
 MAX_FAILURES = 25  # consecutive failed trials in one worker before it gives up
-
-# Optuna logs each failed trial with a traceback at WARNING; gw-tune prints one line per failure
-# instead (`--debug` turns Optuna's own logging back on).
-optuna.logging.set_verbosity(optuna.logging.ERROR)
-warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-
 
 class StudyMismatch(ConfigError):
     """The stored study was made from a different suite, search space or objectives."""
@@ -55,6 +42,13 @@ class RunSummary:
     elapsed: float
     objective_time: float
     """Sum of the objective's wall time over the trials completed in this run (all workers)."""
+    target: int = 0
+    """The COMPLETE trials the run aimed at (`trial_target`)."""
+
+    @property
+    def last_failure(self) -> str | None:
+        """The reason the study's last failed trial gives (None without one)."""
+        return last_failure(self.study)
 
 
 def build_sampler(spec: SamplerSpec, seed: int,
@@ -79,12 +73,27 @@ def build_sampler(spec: SamplerSpec, seed: int,
         raise ConfigError(f"`sampler.options`: {exc}") from None
 
 
-def _require_torch() -> None:
+def _require_torch(where: str = "") -> None:
     try:
         import torch  # noqa: F401
     except ImportError:
-        raise ConfigError("`sampler.name`: gp needs PyTorch, which is not installed "
-                          "(pip install torch; or choose tpe or nsga2)") from None
+        raise ConfigError(f"{where}`sampler.name`: gp needs PyTorch, which is not installed "
+                          "(pip install -e '.[gp]'; or choose tpe or nsga2)") from None
+
+
+def trial_target(spec: StudySpec, trials: int) -> int:
+    """The COMPLETE trials a run asked for `trials` aims at: a study that searches nothing needs
+    one (every trial would be the same)."""
+    return trials if spec.search else min(trials, 1)
+
+
+def check_run(spec: StudySpec, trials: int, workers: int) -> None:
+    """Everything `run_study` can refuse before it touches a storage."""
+    if trials < 1 or workers < 1:
+        raise ConfigError(f"--trials and --workers must be >= 1, got {trials} and {workers}")
+    check_workers(workers)
+    if spec.sampler.name == "gp":  # its options were checked with the file; it needs PyTorch
+        _require_torch(f"{spec.path}: ")
 
 
 def session_seeds(spec: StudySpec, existing: int, workers: int, session: int = 0) -> list[int]:
@@ -104,7 +113,7 @@ def session_rank(attrs: dict[str, Any], key: str) -> int:
     Read after this session's record is written: of two sessions racing, the later reader sees
     more sessions, or both see both and their keys differ.
     """
-    keys = sorted(k for k in attrs if k.startswith(SESSION_PREFIX))
+    keys = schema.session_keys(attrs)
     return len(keys) * 1_000_003 + keys.index(key)
 
 
@@ -119,45 +128,28 @@ def prepare_study(spec: StudySpec, storage: optuna.storages.BaseStorage) -> optu
         study = optuna.create_study(study_name=spec.name, storage=storage, directions=directions)
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=spec.name, storage=storage)
-        if ATTR_FINGERPRINT not in study.user_attrs:
+        if schema.stored_fingerprint(study.user_attrs) is None:
             time.sleep(1.0)  # another host may be setting it up right now
-    if ATTR_FINGERPRINT not in study.user_attrs and not study.get_trials(deepcopy=False):
-        _describe(study, spec)
+    if schema.stored_fingerprint(study.user_attrs) is None and not study.get_trials(deepcopy=False):
+        schema.describe_study(study, spec, provenance())
     check_fingerprint(spec, study)
     if [d.name.lower() for d in study.directions] != directions:
         raise StudyMismatch(f"{spec.path}: study `{spec.name}` has directions "
                             f"{[d.name.lower() for d in study.directions]}, the file {directions}")
-    if not study.user_attrs.get(ATTR_BASELINES_ENQUEUED):
+    if not schema.baselines_enqueued(study.user_attrs):
         for name in spec.baselines:
-            params = Params.preset(name) if name in Params.PRESETS else Params.from_yaml(name)
-            study.enqueue_trial(spec.optuna_values(params), user_attrs={ATTR_BASELINE: name},
+            params = Params.load(name)
+            study.enqueue_trial(spec.optuna_values(params), user_attrs=schema.baseline_attrs(name),
                                 skip_if_exists=True)
-        study.set_user_attr(ATTR_BASELINES_ENQUEUED, True)
+        schema.mark_baselines_enqueued(study)
     return study
 
 
-def _describe(study: optuna.Study, spec: StudySpec) -> None:
-    study.set_user_attr(ATTR_SPEC, {**spec.meaning(), "definition": spec.to_dict(), "file": spec.path})
-    study.set_user_attr(ATTR_PROVENANCE, provenance())
-    study.set_metric_names([o.metric for o in spec.objectives])
-    study.set_user_attr(ATTR_FINGERPRINT, spec.fingerprint)  # last: it marks the set-up complete
-
-
-def stored_spec(study: optuna.Study) -> StudySpec:
-    """The study's own definition, as stored when it was created (the YAML file may have moved on)."""
-    stored = study.user_attrs.get(ATTR_SPEC)
-    if not stored or "definition" not in stored:
-        raise ConfigError(f"study `{study.study_name}` was not made by gw-tune (no stored definition)")
-    definition = dict(stored["definition"])
-    definition["baselines"] = [b for b in definition.get("baselines", []) if b in Params.PRESETS]
-    return parse_study(definition, source=f"study `{study.study_name}` (stored definition)")
-
-
 def check_fingerprint(spec: StudySpec, study: optuna.Study) -> None:
-    stored = study.user_attrs.get(ATTR_FINGERPRINT)
+    stored = schema.stored_fingerprint(study.user_attrs)
     if stored == spec.fingerprint:
         return
-    old = study.user_attrs.get(ATTR_SPEC, {})
+    old = schema.stored_meaning(study.user_attrs)
     changed = [k for k in ("suite", "fixed", "search", "objectives", "constraints")
                if old.get(k) != spec.meaning()[k]]
     raise StudyMismatch(
@@ -173,16 +165,21 @@ def count(study: optuna.Study, state: TrialState) -> int:
 def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers: int = 1,
               log: Callable[[str], None] = lambda _: None,
               progress: Callable[[optuna.Study, float, int], None] | None = None) -> RunSummary:
-    """Run `spec` until the study holds `trials` COMPLETE trials (across restarts and workers)."""
-    check_workers(workers)
+    """Run `spec` until the study holds `trials` COMPLETE trials (across restarts and workers);
+    `trial_target` says how many a study that searches nothing needs."""
+    check_run(spec, trials, workers)
+    where = describe(storage_url)
     storage = open_storage(storage_url)
+    log(f"study `{spec.name}` ({spec.path}, fingerprint {spec.fingerprint}) in {where}")
+    target = trial_target(spec, trials)
+    if target < trials:
+        log(f"study `{spec.name}` searches nothing: one trial is all it needs")
+    trials = target
     study = prepare_study(spec, storage)
     reaped = reap_dead_trials(study)
     if reaped:
         log(f"trials {', '.join(map(str, reaped))} were left RUNNING by a dead worker: "
             f"marked FAIL and enqueued again")
-    if not spec.search:
-        trials = min(trials, 1)  # no search space: every trial would be the same
     if spec.sampler.name == "oat":
         for note in start_values(spec)[1]:
             log(note)
@@ -191,19 +188,19 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     before = len(done_before)
     if before >= trials:
         log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): nothing to do")
-        return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0)
+        return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0, trials)
     existing = len(study.get_trials(deepcopy=False))
-    session_key = f"{SESSION_PREFIX}{time.strftime('%Y%m%dT%H%M%S')}:{worker_id()}"
+    session_key = schema.new_session_key(worker_id())
     # One shape from the first write: the workers and seeds are lists, filled in as they exist.
     session = provenance(trials=trials, worker_count=workers, worker_seeds=[],
-                         **{SESSION_WORKERS: [worker_id()]})
-    study.set_user_attr(session_key, session)
+                         **{schema.SESSION_WORKERS: [worker_id()]})
+    schema.write_session(study, session_key, session)
     seeds = session_seeds(spec, existing, workers, session_rank(study.user_attrs, session_key))
     session["worker_seeds"] = seeds
-    study.set_user_attr(session_key, session)
+    schema.write_session(study, session_key, session)
 
     def record_workers(ids: list[str]) -> None:  # lets the reaper judge trials of dead workers
-        study.set_user_attr(session_key, {**session, SESSION_WORKERS: [worker_id(), *ids]})
+        schema.write_session(study, session_key, {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
 
     _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
@@ -216,7 +213,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     reap_dead_trials(study)
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
-    return _summary(study, done_before, start)
+    return _summary(study, done_before, start, trials)
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -269,7 +266,7 @@ class _Failures:
             self.streak = 0
             return
         self.streak += 1
-        self.log(f"trial {trial.number} failed: {trial.user_attrs.get(ATTR_FAIL, 'unknown reason')}")
+        self.log(f"trial {trial.number} failed: {schema.fail_reason(trial) or 'unknown reason'}")
         if self.streak >= self.limit:
             self.log(f"{self.limit} trials failed in a row: this worker stops")
             study.stop()
@@ -378,14 +375,14 @@ def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, 
         reap_dead_trials(study)  # a worker stopped mid-trial leaves nothing RUNNING
 
 
-def _summary(study: optuna.Study, done_before: set[int], start: float) -> RunSummary:
+def _summary(study: optuna.Study, done_before: set[int], start: float, target: int) -> RunSummary:
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     new = [t for t in done if t.number not in done_before]
     return RunSummary(study=study, complete=len(done), failed=count(study, TrialState.FAIL),
                       new_complete=len(new), elapsed=time.perf_counter() - start,
-                      objective_time=sum(float(t.user_attrs.get(ATTR_WALL, 0.0)) for t in new))
+                      objective_time=sum(schema.wall_time(t) or 0.0 for t in new), target=target)
 
 
 def last_failure(study: optuna.Study) -> str | None:
     failed = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
-    return failed[-1].user_attrs.get(ATTR_FAIL) if failed else None
+    return schema.fail_reason(failed[-1]) if failed else None

@@ -10,11 +10,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from agent import METRICS, SUITE, Params
-from agent._environment import parse_name
-from agent._params import MAX_ITERATIONS
-from agent._text import did_you_mean
-from agent._yaml import load_yaml_file
+from agent import (MAX_ITERATIONS, METRICS, SUITE, ConfigError, Params, did_you_mean,
+                   load_yaml_file, parse_name)
 from tuning._limits import (MAX_DESCRIPTION, MAX_DRAWS, MAX_SEED, check_name, check_sampler_options,
                             check_suite)
 
@@ -48,10 +45,6 @@ confirmation race 100,000 onwards, the held-out test (`validate`, the report) 20
 MAX_CONFIRM_DRAWS = HOLDOUT_FIRST_DRAW - CONFIRM_FIRST_DRAW
 MAX_CANDIDATES = 200
 MAX_OAT_POINTS = 1_000
-
-
-class ConfigError(ValueError):
-    """A study file breaks a rule: the message names the file, the key and the rule."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,13 +15,13 @@ import yaml
 from scipy import stats
 
 from gw_tune.cli import main
-from reports._benchmark import KEYS, attr_key, load_benchmark
+from reports._benchmark import KEYS, load_benchmark
 from reports._validate import validate
 from tests.conftest import one_line_error
 from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
-from tuning import load, load_study, open_storage, trial_params
+from tuning import load, load_study, open_storage, stored_spec, trial_params
+from tuning._schema import benchmark_key as attr_key
 from tuning._spec import shipped_studies
-from tuning._run import stored_spec
 
 BENCH = {"name": "tb", "study": "smoke", "samplers": ["oat", "random", "tpe"], "seeds": 2,
          "checkpoints": [5, 9], "holdout_draws": 3, "options": {"tpe": {"n_startup_trials": 3}},

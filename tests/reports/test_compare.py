@@ -18,7 +18,7 @@ from tests.conftest import missing, one_line_error
 from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
 from tests.tuning.conftest import PG_URL, TINY, _connect
 from tuning import load, open_storage, stored_pick, trial_params
-from tuning._run import stored_spec
+from tuning import stored_spec
 
 SUITE = {**TINY["suite"], "envs": ["ES20M5", "ES20M20", "ES100M5"]}
 RACE = {"candidates": 3, "block": 2, "blocks": 2, "reference": "paper-final"}

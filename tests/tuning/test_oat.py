@@ -17,7 +17,8 @@ from optuna.trial import TrialState, create_trial
 
 from tests.conftest import one_line_error
 from tuning import load, load_study, open_storage, parse_study, run_study
-from tuning._oat import ATTR_OAT, Rule, default_order, distribution, grid, start_values
+from tuning._oat import Rule, default_order, distribution, grid, start_values
+from tuning._schema import ATTR_OAT
 
 from .conftest import TINY, gw_tune_subprocess
 
