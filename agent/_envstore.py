@@ -175,8 +175,10 @@ def _parse_header(raw: bytes) -> dict[str, Any] | None:
 def _map(file: Any, size: int) -> mmap.mmap | bytes:
     """The file's bytes, memory-mapped (pages shared by every process) or, if the process may map
     no more (out of file descriptors or address space), read into memory."""
+    # Python < 3.13 keeps a duplicate descriptor open per mapping (up to CACHE_SIZE of them).
+    untracked = {"trackfd": False} if sys.version_info >= (3, 13) else {}
     try:
-        return mmap.mmap(file.fileno(), size, access=mmap.ACCESS_READ)
+        return mmap.mmap(file.fileno(), size, access=mmap.ACCESS_READ, **untracked)
     except OSError:
         file.seek(0)
         return file.read(size)

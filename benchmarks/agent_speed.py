@@ -153,3 +153,12 @@ def _summary(rows: list[dict[str, float]]) -> dict[str, float]:
             "max_wall_s": max(walls), "median_cpu_s": statistics.median(r["cpu_s"] for r in rows),
             "median_others_cpu_s": statistics.median(r["others_cpu_s"] for r in rows),
             "peak_rss_mb": max(r["peak_rss_mb"] for r in rows), "runs": rows}
+
+
+def _build_nine(draw: int) -> None:
+    for name in SUITE:
+        build_environment(name, seed=99, draw=draw)
+
+
+if __name__ == "__main__":
+    main()
