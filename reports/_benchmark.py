@@ -48,7 +48,6 @@ from tuning import (
     benchmark_record,
     die_with_parent,
     holm,
-    load_race,
     load_study,
     open_storage,
     paired,
@@ -282,14 +281,14 @@ def _search(job: tuple[StudySpec, str | None, int]) -> str:
 def _race(spec: StudySpec, study: optuna.Study, checkpoint: int,
           log: Callable[[str], None]) -> dict[str, Any]:
     """The race on the trials so far: its pick and the runs it made."""
+    start = time.perf_counter()
     try:
         race, pick = run_race(spec, study)
     except NothingToConfirm:  # every trial confidently over a constraint: paper-final stands in
         return {"pick": None, "race_runs": 0}
-    stored = load_race(study, spec, race.id)
-    assert stored is not None  # run_race has just stored it
-    runs = sum(e.runs for e in stored.entries)
-    log(f"  {spec.name}: race at {checkpoint} picks trial {pick.trial} ({runs} runs)")
+    runs = sum(e.runs for e in race.entries)  # every run of every block (drops run no more)
+    log(f"  {spec.name}: race at {checkpoint} picks trial {pick.trial} ({runs} runs, "
+        f"{time.perf_counter() - start:.1f} s)")
     return {"pick": pick.to_dict(), "race_runs": runs}
 
 
@@ -297,6 +296,7 @@ def _holdout_phase(bench: BenchmarkSpec, storage: optuna.storages.BaseStorage,
                    todo: list[tuple[str, int, StudySpec]], races: dict[str, dict[str, Any]],
                    checkpoint: int, log: Callable[[str], None]) -> None:
     """Each new pick and paper-final on the held-out draws; the checkpoint record stored."""
+    start = time.perf_counter()
     problem = bench.problem
     draws = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + bench.holdout_draws)
     prepare_environments(problem.suite.envs, seed=problem.suite.seed, draws=draws)
@@ -317,7 +317,8 @@ def _holdout_phase(bench: BenchmarkSpec, storage: optuna.storages.BaseStorage,
                   "held_out": held, "runs_per_draw": len(problem.suite.envs),
                   "draws": [draws[0], draws[-1]]}
         write_benchmark_record(study, checkpoint, record)
-    log(f"  held-out tests at {checkpoint}: {len(todo)} picks on {bench.holdout_draws} draws")
+    log(f"  held-out tests at {checkpoint}: {len(todo)} picks on {bench.holdout_draws} draws, "
+        f"{time.perf_counter() - start:.1f} s")
 
 
 def _reference(study: optuna.Study, spec: StudySpec) -> int:
