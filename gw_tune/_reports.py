@@ -80,8 +80,8 @@ def _validation_table(result: Any) -> None:
 
 @command
 def cmd_compare(args: argparse.Namespace) -> int:
-    """Put stored studies side by side: each one's pick tested on held-out draws against
-    paper-final."""
+    """Put stored studies side by side (each one's pick tested on held-out draws against
+    paper-final), or run a tuner benchmark with --benchmark."""
     from reports import CompareEntry, check_draws, compare, comparison_labels, write_comparison
     from tuning import describe
 

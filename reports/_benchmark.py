@@ -62,7 +62,8 @@ from tuning import (
 KEYS = ("name", "description", "study", "samplers", "seeds", "checkpoints", "holdout_draws",
         "options", "confirm")
 SEEDLESS = ("oat",)
-"""Samplers whose result does not depend on the seed: one study stands for every seed."""
+"""Samplers whose result does not depend on the seed on a space with a float parameter (oat's
+seed matters only once it has converged): one study stands for every seed."""
 MAX_SEEDS = 100
 MAX_CHECKPOINT = 100_000
 ALPHA = 0.05
@@ -89,16 +90,19 @@ class BenchmarkSpec:
         """(sampler, seed, spec) of every study, in a fixed order."""
         out = []
         for sampler in self.samplers:
-            for seed in range(1 if sampler in SEEDLESS else self.seeds):
+            for seed in range(1 if self.seedless(sampler) else self.seeds):
                 out.append((sampler, seed, self.study_spec(sampler, seed)))
         return out
 
     def study_spec(self, sampler: str, seed: int) -> StudySpec:
-        name = f"{self.name}-{sampler}" + ("" if sampler in SEEDLESS else f"-s{seed}")
+        name = f"{self.name}-{sampler}" + ("" if self.seedless(sampler) else f"-s{seed}")
         data = self.problem.to_dict()
         data.update(name=name, sampler={"name": sampler, "seed": seed,
                                         "options": self.options.get(sampler, {})})
         return parse_study(data, source=f"{self.path} ({sampler}, seed {seed})")
+
+    def seedless(self, sampler: str) -> bool:
+        return sampler in SEEDLESS and any(p.type == "float" for p in self.problem.search)
 
     @property
     def race_cap(self) -> int:
@@ -399,7 +403,7 @@ def _sampler_rows(bench: BenchmarkSpec, at: pd.DataFrame, directions: dict[str, 
     study stands for every seed)."""
     def per_seed(sampler: str) -> pd.DataFrame:
         frame = at[at.sampler == sampler].sort_values("seed")
-        if sampler in SEEDLESS and len(frame):
+        if bench.seedless(sampler) and len(frame):
             frame = pd.concat([frame] * bench.seeds,
                               ignore_index=True).assign(seed=range(bench.seeds))
         return frame

@@ -12,10 +12,9 @@ checkpoints: [25, 50, 100]   # complete trials, the two baselines included
 holdout_draws: 20
 options:
   nsga2: {population_size: 20}   # the default 50 would leave 100 trials at two generations
-# A cheaper race than final's (30 candidates, 6 blocks), the same for every sampler: its 20 draws
-# (180 worlds) stay built across all the races of a checkpoint, where 30 draws (270) would not fit
-# the environment cache and every race would build its worlds again. That, and 100 trials rather
-# than 200, is what keeps the shipped benchmark within 15 minutes on 2 cores (README).
+# A cheaper race than final's (30 candidates, 6 blocks: up to 8,640 runs, 48 trials' worth), the
+# same for every sampler: up to 2,520 runs. That, and 100 trials rather than 200, is the size that
+# keeps the shipped benchmark near 15 minutes on 2 cores (measured: README).
 confirm:
   candidates: 12
   blocks: 4

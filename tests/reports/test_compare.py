@@ -47,7 +47,10 @@ def two(tmp_path_factory):
     tpe = make_study(tmp, main, PG_URL, {"name": "tpe", "seed": 1,
                                          "options": {"n_startup_trials": 4}})
     yield {"tmp": tmp, "journal": journal, "oat": oat, "tpe": tpe}
-    optuna.delete_study(study_name=tpe, storage=pg)  # ours only: others share the database
+    try:
+        optuna.delete_study(study_name=tpe, storage=pg)  # ours only: others share the database
+    except KeyError:  # another test process's clean-up removed it meanwhile
+        pass
     pg.remove_session()
     pg.engine.dispose()
 
