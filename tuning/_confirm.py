@@ -24,7 +24,7 @@ import optuna
 import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import METRICS, Params, prepare_environments, run_suite
+from agent import METRICS, Params, prepare_environments, run_suite, warm_up
 from tuning import _schema as schema
 from tuning._run import die_with_parent
 from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
@@ -369,6 +369,7 @@ def _map(func: Callable[[Any], Any], jobs: list[Any]) -> list[Any]:
              else os.cpu_count() or 1)
     if cores < 2 or len(jobs) < 2:
         return [func(job) for job in jobs]
+    warm_up()  # load the compiled kernel once here, not once per forked runner and block
     context = multiprocessing.get_context("fork")
     with context.Pool(min(cores, len(jobs)), initializer=die_with_parent,
                       initargs=(os.getpid(),)) as pool:
