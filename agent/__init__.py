@@ -13,6 +13,7 @@ from agent._environment import (
                                 make_environment,
                                 parse_name,
                                 prepare_environments,
+                                usable_cores,
 )
 from agent._errors import ConfigError
 from agent._kernel import warm_up
@@ -27,5 +28,5 @@ __all__ = ["ABLATIONS", "MAX_ITERATIONS", "METRICS", "REGIMES", "SUITE", "SUITE_
            "VARIANTS", "VARIANT_SUMMARY", "ConfigError", "Environment", "Params", "Result",
            "Series", "build_environment", "clear_cache", "did_you_mean", "load_yaml_file",
            "make_environment", "parse_name",
-           "prepare_environments", "run_suite", "simulate", "suite_runs", "variant_flags",
-           "warm_up"]
+           "prepare_environments", "run_suite", "simulate", "suite_runs", "usable_cores",
+           "variant_flags", "warm_up"]

@@ -265,7 +265,8 @@ def _cells(key: Key) -> int:
 _UNSTORED: set[str] = set()
 
 
-def _cores() -> int:
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity), at least 1."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -273,7 +274,7 @@ def _cores() -> int:
 
 
 def _map_threads(func: Callable[[Key], Any], jobs: list[Key]) -> list[Any]:
-    if len(jobs) < 2 or _cores() < 2:
+    if len(jobs) < 2 or usable_cores() < 2:
         return [func(key) for key in jobs]
-    with ThreadPoolExecutor(max_workers=min(len(jobs), _cores())) as pool:
+    with ThreadPoolExecutor(max_workers=min(len(jobs), usable_cores())) as pool:
         return list(pool.map(func, jobs))

@@ -31,7 +31,7 @@ import numpy as np
 import optuna
 import pandas as pd
 
-from agent import did_you_mean, load_yaml_file, prepare_environments, warm_up
+from agent import did_you_mean, load_yaml_file, prepare_environments, usable_cores, warm_up
 from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
@@ -246,8 +246,7 @@ def _search_phase(bench: BenchmarkSpec, specs: list[StudySpec], url: str | None,
     suite = bench.problem.suite
     prepare_environments(suite.envs, seed=suite.seed, draws=range(suite.draws))
     start = time.perf_counter()
-    cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-             else os.cpu_count() or 1)
+    cores = usable_cores()
     jobs = [(spec, url, checkpoint) for spec in specs]
     if cores < 2 or len(jobs) < 2:
         for job in jobs:

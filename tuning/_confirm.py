@@ -24,7 +24,7 @@ import optuna
 import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import METRICS, Params, prepare_environments, run_suite, warm_up
+from agent import METRICS, Params, prepare_environments, run_suite, usable_cores, warm_up
 from tuning import _schema as schema
 from tuning._run import die_with_parent
 from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
@@ -365,8 +365,7 @@ def _block_runs(job: tuple[StudySpec, Params, int, int]) -> dict[str, list[Any]]
 def _map(func: Callable[[Any], Any], jobs: list[Any]) -> list[Any]:
     """`func` over `jobs` on every core: forked processes share the built environments
     copy-on-write; results come back in the jobs' order, so the race stays deterministic."""
-    cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-             else os.cpu_count() or 1)
+    cores = usable_cores()
     if cores < 2 or len(jobs) < 2:
         return [func(job) for job in jobs]
     warm_up()  # load the compiled kernel once here, not once per forked runner and block

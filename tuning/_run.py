@@ -19,7 +19,7 @@ import optuna
 from optuna.study import MaxTrialsCallback, StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
-from agent import Params, prepare_environments, warm_up
+from agent import Params, prepare_environments, usable_cores, warm_up
 from tuning import _schema as schema
 from tuning._oat import oat_sampler, start_values
 from tuning._objective import make_objective
@@ -339,8 +339,7 @@ MAX_WORKERS_PER_CORE = 4
 
 def check_workers(workers: int) -> None:
     """More worker processes than a few per core only add memory and contention."""
-    cores = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-             else os.cpu_count() or 1)
+    cores = usable_cores()
     cap = MAX_WORKERS_PER_CORE * cores
     if not 1 <= workers <= cap:
         raise ConfigError(f"--workers {workers}: must be between 1 and {cap} on this machine "
