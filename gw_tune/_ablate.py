@@ -22,7 +22,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     (intervals: Bonferroni). Writes a directory of CSV tables, a PNG figure and index.html and
     prints its path, or with --format prints the summary table.
     """
-    from agent import ABLATIONS
+    from agent import ABLATIONS, variant_flags
     from reports import ablate, write_ablation
     from tuning import HOLDOUT_FIRST_DRAW
 
@@ -30,6 +30,8 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     if args.iterations is not None:
         params = params.replace(iterations=args.iterations)
     variants = ABLATIONS if args.variants is None else comma_list(args.variants, ())
+    for name in variants:  # a bad name is one line, before any log line
+        variant_flags(name)
     seed = setting["seed"] if args.seed is None else args.seed
     first = HOLDOUT_FIRST_DRAW if args.first_draw is None else args.first_draw
     envs = comma_list(args.envs, setting["envs"])

@@ -24,8 +24,9 @@ def add_run_options(parser: argparse.ArgumentParser, *, defaults: bool = True) -
                              "study is stored under: the file's `name`.)")
     parser.add_argument("--trials", type=int, default=default(200), metavar="N",
                         help="complete trials the study should hold in total (default: 200)")
-    parser.add_argument("--workers", type=int, default=default(1), metavar="K",
-                        help="worker processes on the same storage (default: 1)")
+    parser.add_argument("--workers", default=default("auto"), metavar="K|auto",
+                        help="processes that evaluate trials (default: auto, one per usable "
+                             "core); the same seed and K give the same trials")
     parser.add_argument("--no-confirm", action="store_true", default=default(False),
                         help="skip the confirmation race after the search (the pick then comes "
                              "from the study's selection rule, unconfirmed)")

@@ -13,15 +13,24 @@ from gw_tune._base import command, emit, log, read_storage, usage_error
 @command
 def cmd_run(args: argparse.Namespace) -> int:
     """Run a study until it holds --trials complete trials, then confirm its pick (the main job)."""
-    from tuning import NothingToConfirm, Progress, describe, load_study, run_study, trial_target
+    from tuning import (
+        NothingToConfirm,
+        Progress,
+        describe,
+        load_study,
+        resolve_workers,
+        run_study,
+        trial_target,
+    )
 
     if args.study is None:
         raise usage_error("give a study: gw-tune --study final --trials 200 "
                           "(or a COMMAND; see --help)")
     spec = load_study(args.study)
+    workers = resolve_workers(args.workers)
     progress = None if args.quiet else Progress(trial_target(spec, args.trials))
     try:
-        result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=args.workers,
+        result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=workers,
                            log=lambda m: log(args, m), progress=progress)
     except KeyboardInterrupt:
         print("Error: interrupted; the study is stored: run the same command to continue",
@@ -30,7 +39,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if progress is not None and result.new_complete:
         progress(result.study, time.perf_counter() - result.elapsed,
                  result.complete - result.new_complete, force=True)
-    overhead = result.elapsed - result.objective_time / args.workers
+    overhead = result.elapsed - result.objective_time / workers
     log(args, f"{result.new_complete} new complete trials in {result.elapsed:.1f} s "
         f"(objective {result.objective_time:.1f} s of worker time; "
         f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")

@@ -1,21 +1,23 @@
 """The search: YAML studies, the Optuna objective, storage, workers and stored-study queries.
 
-`_spec` parses study files, `_objective` is the objective, `_run` runs the workers, `_confirm` the
-confirmation race; `_storage` opens storages; `_schema` owns what a stored study holds (every
-user attr and its accessors) and `_inspect` reads stored studies.
+`_spec` parses study files, `_objective` is the objective, `_run` sets a run up and `_search`
+runs its sampler and evaluators, `_confirm` the confirmation race; `_storage` opens storages;
+`_schema` owns what a stored study holds (every user attr and its accessors) and `_inspect` reads
+stored studies.
 """
 
 from tuning._confirm import NothingToConfirm, Race, load_race, race_table, run_race
 from tuning._inspect import StudyNotFound, feasible, list_studies, load, metric_names, summary
 from tuning._limits import check_options
-from tuning._objective import aggregate, evaluate, make_objective
+from tuning._objective import aggregate, evaluate
+from tuning._processes import die_with_parent
 from tuning._progress import Progress
 from tuning._run import (
                          RunSummary,
                          StudyMismatch,
                          build_sampler,
-                         die_with_parent,
                          prepare_study,
+                         resolve_workers,
                          run_study,
                          trial_target,
 )
@@ -59,7 +61,7 @@ __all__ = [
     "resolve_study_path",
     # running
     "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "die_with_parent",
-    "evaluate", "make_objective", "prepare_study", "run_study", "trial_target",
+    "evaluate", "prepare_study", "resolve_workers", "run_study", "trial_target",
     # the confirmation race
     "NothingToConfirm", "Pick", "Race", "load_race", "race_table", "run_race",
     # storages and stored studies

@@ -26,7 +26,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import METRICS, Params, prepare_environments, run_suite, usable_cores, warm_up
 from tuning import _schema as schema
-from tuning._run import die_with_parent
+from tuning._processes import die_with_parent
 from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
 from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfigError, ConfirmSpec, StudySpec
 from tuning._stats import Paired, holm, mean_bounds, over_limit_p, paired, rate_bounds
@@ -214,6 +214,8 @@ def _eliminate(spec: StudySpec, race: Race, block: int) -> None:
     contenders = [e for e in race.alive if e.trial != race.reference]
     broken = [_constraint_p(spec, e) for e in contenders]
     drops = holm([p for p, _ in broken], alpha)
+    if all(drops) and race.reference is None:  # keep them all: the verdict needs one to pick
+        drops = [False] * len(drops)
     for entry, (_, why), drop in zip(contenders, broken, drops, strict=True):
         if drop:
             entry.dropped_at, entry.reason = block, why

@@ -1,17 +1,13 @@
-"""The Optuna objective: suggest, run the suite with the study's common random numbers, judge."""
+"""The objective: suggest, run the suite with the study's common random numbers, judge."""
 
 from __future__ import annotations
 
-import math
-import time
-from collections.abc import Callable
 from typing import Any
 
 import optuna
 import pandas as pd
 
 from agent import METRICS, Params, run_suite
-from tuning import _schema as schema
 from tuning._spec import DEATH_AGGREGATES, ParamSpec, StudySpec
 from tuning._stats import rate_bounds
 
@@ -62,30 +58,3 @@ def evaluate(spec: StudySpec, params: Params) -> tuple[pd.DataFrame, dict[str, f
     runs = run_suite(params, iterations=spec.suite.iterations, draws=spec.suite.draws,
                      seed=spec.suite.seed, envs=spec.suite.envs)
     return runs, aggregate(runs)
-
-
-def make_objective(spec: StudySpec, worker: str) -> Callable[[optuna.Trial], tuple[float, ...]]:
-    """The objective of `spec`; a failure stores its reason (`tuning._schema.record_failure`)."""
-
-    def objective(trial: optuna.Trial) -> tuple[float, ...]:
-        schema.record_worker(trial, worker)
-        start = time.perf_counter()
-        try:
-            params = spec.params_from(suggest(trial, spec.search))
-            runs, agg = evaluate(spec, params)
-            schema.record_result(trial, params, runs, agg, time.perf_counter() - start)
-            values = tuple(agg[o.metric] for o in spec.objectives)
-            bad = [o.metric for o, v in zip(spec.objectives, values, strict=True)
-                   if not math.isfinite(v)]
-            if bad:
-                raise ValueError(f"objective {', '.join(bad)} is not finite: {values}")
-            for name in spec.constraints:
-                trial.set_constraint(name, constraint_value(spec, name, agg))
-            return values
-        except Exception as exc:
-            schema.record_failure(trial, f"{type(exc).__name__}: {' '.join(str(exc).split())}",
-                                  time.perf_counter() - start)
-            raise
-
-    return objective
-

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses
 import multiprocessing
-import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -16,18 +13,18 @@ from typing import Any
 
 import numpy as np
 import optuna
-from optuna.study import MaxTrialsCallback, StudyDirection
-from optuna.trial import FrozenTrial, TrialState
+from optuna.study import StudyDirection
+from optuna.trial import TrialState
 
 from agent import Params, prepare_environments, usable_cores, warm_up
 from tuning import _schema as schema
 from tuning._oat import oat_sampler, start_values
-from tuning._objective import make_objective
+from tuning._processes import STOP_SIGNALS
 from tuning._provenance import provenance
+from tuning._search import search
 from tuning._spec import ConfigError, SamplerSpec, StudySpec
 from tuning._storage import describe, open_storage, reap_dead_trials, worker_id
 
-MAX_FAILURES = 25  # consecutive failed trials in one worker before it gives up
 
 class StudyMismatch(ConfigError):
     """The stored study was made from a different suite, search space or objectives."""
@@ -44,6 +41,8 @@ class RunSummary:
     """Sum of the objective's wall time over the trials completed in this run (all workers)."""
     target: int = 0
     """The COMPLETE trials the run aimed at (`trial_target`)."""
+    overheads: list[float] = dataclasses.field(default_factory=list)
+    """Per trial this run stored, seconds of sampler and storage work (`_search.Search`)."""
 
     @property
     def last_failure(self) -> str | None:
@@ -199,30 +198,32 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     session = provenance(trials=trials, worker_count=workers, worker_seeds=[],
                          **{schema.SESSION_WORKERS: [worker_id()]})
     schema.write_session(study, session_key, session)
-    seeds = session_seeds(spec, existing, workers, session_rank(study.user_attrs, session_key))
-    session["worker_seeds"] = seeds
+    seed = session_seeds(spec, existing, 1, session_rank(study.user_attrs, session_key))[0]
+    session["worker_seeds"] = [seed]  # one sampler per session, in this process
     schema.write_session(study, session_key, session)
 
-    def record_workers(ids: list[str]) -> None:  # lets the reaper judge trials of dead workers
-        schema.write_session(study, session_key,
-                             {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
+    def record_evaluators(ids: list[str]) -> None:
+        if ids:
+            schema.write_session(study, session_key,
+                                 {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
 
     _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
-    with _graceful_interrupt(stop, log):
-        if workers == 1:
-            _optimize(spec, study, trials, seeds[0], log, stop, progress, start, before)
-        else:
-            _run_workers(spec, storage_url, study, trials, seeds, log, stop, record_workers,
-                         progress, start, before)
-    reap_dead_trials(study)
+    overheads: list[float] = []
+    try:
+        with _graceful_interrupt(stop, log):
+            overheads = search(
+                spec, study, build_sampler(spec.sampler, seed, spec), target=trials,
+                workers=workers, stop=stop, log=log, session=session_key,
+                on_evaluators=record_evaluators,
+                progress=(lambda: progress(study, start, before)) if progress else lambda: None)
+    finally:  # other sessions stop counting on this one's trials (see `_search.Search.margin`)
+        with contextlib.suppress(Exception):
+            schema.end_session(study, session_key, session, overhead_ms_per_trial=(
+                1000 * sum(overheads) / max(len(overheads), 1)))
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
-    return _summary(study, done_before, start, trials)
-
-
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-"""Ctrl-C, and what `kill`, `timeout` and systemd send: both stop the study the same way."""
+    return dataclasses.replace(_summary(study, done_before, start, trials), overheads=overheads)
 
 
 @contextlib.contextmanager
@@ -256,85 +257,22 @@ def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
     t0 = time.perf_counter()
     prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))
     warm_up()
-    log(f"built {spec.suite.draws * len(spec.suite.envs)} environments in "
-        f"{time.perf_counter() - t0:.1f} s")
+    log(f"{spec.suite.draws * len(spec.suite.envs)} environments ready in "
+        f"{time.perf_counter() - t0:.1f} s (built, or read from the environment cache)")
 
 
-class _Failures:
-    """One log line per failed trial; stop after `limit` failures in a row (a broken objective)."""
-
-    def __init__(self, limit: int, log: Callable[[str], None]) -> None:
-        self.limit, self.log, self.streak = limit, log, 0
-
-    def __call__(self, study: optuna.Study, trial: FrozenTrial) -> None:
-        if trial.state != TrialState.FAIL:
-            self.streak = 0
-            return
-        self.streak += 1
-        self.log(f"trial {trial.number} failed: {schema.fail_reason(trial) or 'unknown reason'}")
-        if self.streak >= self.limit:
-            self.log(f"{self.limit} trials failed in a row: this worker stops")
-            study.stop()
-
-
-def _optimize(spec: StudySpec, study: optuna.Study, trials: int, seed: int,
-              log: Callable[[str], None], stop: Any, progress: Callable[..., None] | None = None,
-              start: float = 0.0, before: int = 0) -> None:
-    study.sampler = build_sampler(spec.sampler, seed, spec)
-    callbacks: list[Any] = [MaxTrialsCallback(trials, states=(TrialState.COMPLETE,)),
-                            _Failures(MAX_FAILURES, log),
-                            lambda s, _t: s.stop() if stop.is_set() else None]
-    if progress is not None:
-        callbacks.append(lambda s, _t: progress(s, start, before))
-    while count(study, TrialState.COMPLETE) < trials and not stop.is_set():
-        try:
-            study.optimize(make_objective(spec, worker_id()), catch=(Exception,),
-                           callbacks=callbacks)
-            return
-        except ValueError as exc:  # Optuna's tell, when another process failed the trial meanwhile
-            if not str(exc).startswith("Cannot tell a"):
-                raise
-            log(f"a trial of this worker was judged dead by another process and failed ({exc}); "
-                f"its retry is queued, this worker continues")
-        except AssertionError as exc:  # how Optuna's optimize masks a failed tell (a full disk)
-            if isinstance(exc.__context__, OSError):
-                raise exc.__context__ from None
-            raise
-
-
-def _worker_main(spec: StudySpec, storage_url: str | None, trials: int, seed: int,
-                 log: Callable[[str], None], stop: Any, parent: int) -> None:
-    """Entry point of a forked worker: its own storage connection and sampler.
-
-    It dies with its parent (SIGKILL from the kernel, whatever killed the parent); Ctrl-C and
-    SIGTERM reach the whole process group, and the parent alone handles them (through `stop`).
-    """
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, signal.SIG_IGN)
-    die_with_parent(parent)
-    try:
-        storage = open_storage(storage_url)
-        study = optuna.load_study(study_name=spec.name, storage=storage)
-        _optimize(spec, study, trials, seed, log, stop)
-    except Exception as exc:  # noqa: BLE001 — one line, not a multiprocessing traceback
-        log(f"{multiprocessing.current_process().name} stopped: {type(exc).__name__}: "
-            f"{' '.join(str(exc).split())}")
-        sys.exit(1)
-
-
-def die_with_parent(parent: int) -> None:
-    """PR_SET_PDEATHSIG: the kernel SIGKILLs this process when its parent ends (Linux)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-    except (OSError, AttributeError):
-        return
-    if os.getppid() != parent:  # the parent died before the request took effect
-        os._exit(1)
-
-
-_PR_SET_PDEATHSIG = 1
 MAX_WORKERS_PER_CORE = 4
+
+
+def resolve_workers(workers: int | str) -> int:
+    """`--workers`: a count, or "auto" for every usable core."""
+    if workers == "auto":
+        return usable_cores()
+    if isinstance(workers, str):
+        if not workers.isdigit():
+            raise ConfigError(f"--workers {workers!r}: give a count or `auto`")
+        workers = int(workers)
+    return workers
 
 
 def check_workers(workers: int) -> None:
@@ -345,41 +283,6 @@ def check_workers(workers: int) -> None:
         raise ConfigError(f"--workers {workers}: must be between 1 and {cap} on this machine "
                           f"({MAX_WORKERS_PER_CORE} per core, {cores} cores); for more, add hosts "
                           f"on a shared PostgreSQL storage")
-
-
-def _run_workers(spec: StudySpec, storage_url: str | None, study: optuna.Study, trials: int,
-                 seeds: list[int], log: Callable[[str], None], stop: Any,
-                 record_workers: Callable[[list[str]], None],
-                 progress: Callable[..., None] | None, start: float, before: int) -> None:
-    """K processes (fork: they inherit the built environments and the compiled kernel)."""
-    ctx = multiprocessing.get_context("fork")
-    procs = [ctx.Process(target=_worker_main,
-                         args=(spec, storage_url, trials, seed, log, stop, os.getpid()),
-                         name=f"gw-tune-worker-{i}", daemon=False) for i, seed in enumerate(seeds)]
-    started: list[Any] = []
-    try:
-        for p in procs:
-            try:
-                p.start()
-            except OSError as exc:
-                raise RuntimeError(f"cannot start worker {len(started) + 1} of {len(procs)} "
-                                   f"({exc.strerror or exc}); the started ones were "
-                                   f"stopped") from None
-            started.append(p)
-        record_workers([worker_id(p.pid) for p in started])
-        while any(p.is_alive() for p in started):
-            for p in started:
-                p.join(timeout=0.5)
-            if any(p.exitcode not in (None, 0) for p in started):
-                reap_dead_trials(study)
-            if progress is not None:
-                progress(study, start, before)
-    finally:  # normally every worker has stopped by itself; after a second Ctrl-C, not
-        for p in started:
-            if p.is_alive():
-                p.kill()  # the workers ignore SIGTERM: the parent decides when they stop
-            p.join()
-        reap_dead_trials(study)  # a worker stopped mid-trial leaves nothing RUNNING
 
 
 def _summary(study: optuna.Study, done_before: set[int], start: float, target: int) -> RunSummary:

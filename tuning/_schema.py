@@ -10,7 +10,8 @@ Study attrs:
     provenance           versions, commit, host and command of the session that created it
     baselines_enqueued   true once the study's baselines are queued
     session:<time>:<id>  one per run of the main job: provenance, `trials`, `worker_count`,
-                         `worker_seeds` and `workers` (the worker ids the reaper judges)
+                         `worker_seeds` (its one sampler's), `workers` (its own id and its
+                         evaluators', which the reaper judges) and `ended` once its search stops
     race:<id>:meta       a confirmation race: settings, reference, candidates, complete_at_start
     race:<id>:block:<b>  its block b: the draws and every candidate's runs
     pick                 the last finished race's pick (`Pick`)
@@ -73,21 +74,25 @@ class NotAGwTuneStudy(LookupError):
 
 # ----------------------------------------------------------------------------- trials
 
-def record_worker(trial: optuna.Trial, worker: str) -> None:
-    trial.set_user_attr(ATTR_WORKER, worker)
+def result_attrs(params: Params, runs: dict[str, list[Any]], aggregates: dict[str, float],
+                 wall: float, worker: str) -> dict[str, Any]:
+    """The user attrs of a complete trial: who ran it, the full parameter set, every run's
+    metrics (as columns), their aggregates and the objective's wall time."""
+    return {ATTR_WORKER: worker, ATTR_PARAMS: params.to_dict(), ATTR_RUNS: runs,
+            ATTR_AGGREGATES: aggregates, ATTR_WALL: wall}
 
 
-def record_result(trial: optuna.Trial, params: Params, runs: pd.DataFrame,
-                  aggregates: dict[str, float], wall: float) -> None:
-    trial.set_user_attr(ATTR_PARAMS, params.to_dict())
-    trial.set_user_attr(ATTR_RUNS, runs.to_dict(orient="list"))
-    trial.set_user_attr(ATTR_AGGREGATES, aggregates)
-    trial.set_user_attr(ATTR_WALL, wall)
+def write_trial_attrs(storage: optuna.storages.BaseStorage, trial_id: int,
+                      attrs: dict[str, Any]) -> None:
+    """Write `attrs` to a stored trial by id (one write each: for the few trials the search
+    claims from the queue rather than storing whole)."""
+    for key, value in attrs.items():
+        storage.set_trial_user_attr(trial_id, key, value)
 
 
-def record_failure(trial: optuna.Trial, reason: str, wall: float) -> None:
-    trial.set_user_attr(ATTR_FAIL, reason)
-    trial.set_user_attr(ATTR_WALL, wall)
+def failure_attrs(reason: str, wall: float, worker: str) -> dict[str, Any]:
+    """The user attrs of a failed trial: who ran it, why it failed (one line), how long."""
+    return {ATTR_WORKER: worker, ATTR_FAIL: reason, ATTR_WALL: wall}
 
 
 def record_dead_worker(study: optuna.Study, trial: FrozenTrial, reason: str) -> None:
@@ -249,6 +254,22 @@ def session_keys(attrs: dict[str, Any]) -> list[str]:
 def sessions(attrs: dict[str, Any]) -> dict[str, Any]:
     """Every session record, keyed by what follows the prefix, oldest first."""
     return {k.removeprefix(SESSION_PREFIX): attrs[k] for k in session_keys(attrs)}
+
+
+SESSION_ENDED = "ended"  # in a session record: true once its search has stopped
+
+
+def end_session(study: optuna.Study, key: str, record: dict[str, Any], **extra: Any) -> None:
+    """Mark session `key` ended (its latest record, or `record`), with `extra` fields."""
+    latest = study.user_attrs.get(key, record)
+    write_session(study, key, {**latest, **extra, SESSION_ENDED: True})
+
+
+def open_sessions(attrs: dict[str, Any], besides: str) -> list[str]:
+    """Keys of the sessions other than `besides` whose search has not said it ended (running
+    elsewhere, or killed)."""
+    return [k for k in session_keys(attrs) if k != besides and isinstance(attrs[k], dict)
+            and not attrs[k].get(SESSION_ENDED)]
 
 
 def listed_workers(attrs: dict[str, Any]) -> list[str]:

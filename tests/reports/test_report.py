@@ -60,7 +60,8 @@ def test_trials_table_of_every_state():
     done.set_constraint("deaths", -1.0)
     study.tell(done, [9.0, 1.5])
     failed = study.ask({"x": optuna.distributions.FloatDistribution(0, 1)})
-    schema.record_failure(failed, "ValueError: no", 0.25)
+    for key, value in schema.failure_attrs("ValueError: no", 0.25, "here").items():
+        failed.set_user_attr(key, value)
     study.tell(failed, state=TrialState.FAIL)
     study.enqueue_trial({"x": 0.1})
     table = trials_table(study).set_index("number")

@@ -26,7 +26,7 @@ from tests.conftest import one_line_error
 from tuning import load_study
 
 from .conftest import TINY, gw_tune_subprocess
-from .test_workers import kill_while_running, trials_of
+from .test_workers import kill_mid_search, trials_of
 
 # Slow to build (8 large grids) and to run (T = 4000): windows wide enough to land a signal in.
 SLOW_START = {"envs": ["ES200M100"], "draws": 8, "iterations": 4000, "seed": 7}
@@ -100,7 +100,8 @@ def pid_gone(pid: int) -> bool:
 @pytest.mark.parametrize("where", ["journal", "postgresql"])
 def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, request):
     """The issue's reproduction: Ctrl-C (SIGINT at its default) while the environments are built,
-    kill -9 during a trial, then the same command: it reaps the dead trial and completes."""
+    kill -9 during a trial (which is lost: nothing RUNNING is left), then the same command
+    completes."""
     spec = load_study(str(write_study(suite=SLOW_START)))
     url = (request.getfixturevalue("pg_url") if where == "postgresql"
            else str(tmp_path / "s.journal"))
@@ -114,12 +115,10 @@ def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, r
     (first,) = sessions(url, spec.name).values()
     assert isinstance(first["workers"], list) and isinstance(first["worker_seeds"], list)
 
-    for _ in range(5):  # the kill must land while a trial runs
-        kill_while_running(args, tmp_path, url, spec.name, min_complete=1)
-        if any(t.state == TrialState.RUNNING for t in trials_of(url, spec.name)):
-            break
+    kill_mid_search(args, tmp_path, url, spec.name, min_complete=1)
     before = complete_values(url, spec.name)
-    assert any(t.state == TrialState.RUNNING for t in trials_of(url, spec.name))
+    running = [t for t in trials_of(url, spec.name) if t.state == TrialState.RUNNING]
+    assert all("baseline" in t.user_attrs for t in running)  # only a claimed enqueued one
 
     code, out, err = finish(args, tmp_path)
     assert code == 0, err
@@ -148,18 +147,19 @@ def test_torn_journal_tail_is_cut_with_one_warning_and_resumes(write_study, tmp_
     url = tmp_path / "torn.journal"
     path = write_study()
     name = yaml.safe_load(path.read_text())["name"]
-    # No race: the journal's last record is then trial 3's result.
+    # No race: the journal's last record is then trial 3, written whole in one record.
     args = ["--study", path, "--trials", 4, "--storage", url, "-q", "--no-confirm"]
     assert finish(args, tmp_path)[0] == 0  # a process of its own: it is dead when the run resumes
     size = url.stat().st_size
-    os.truncate(url, size - 40)  # the last record (trial 3's result) loses its end
+    last = len(url.read_bytes().splitlines(keepends=True)[-1])  # the session's `ended` mark
+    os.truncate(url, size - last - 40)  # trial 3's record loses its end; the mark goes
     before = complete_values(str(url), name)  # Optuna skips the torn line: 3 complete
     assert len(before) == 3
 
     code, out, err = cli("studies", "--storage", url, "--format", "json")
     assert code == 0
     (warning,) = [line for line in err.splitlines() if line.startswith("warning:")]
-    assert "cut off a torn record" in warning and "SET_TRIAL_STATE_VALUES" in warning
+    assert "cut off a torn record" in warning and "CREATE_TRIAL" in warning
     assert str(url) in warning
     journal_records(url)  # whole records only now
     code, out, err = finish([*args[:3], 6, *args[4:]], tmp_path)
@@ -539,8 +539,12 @@ def test_two_hosts_started_at_once_draw_different_seeds(write_study, tmp_path, p
         assert p.returncode == 0, err
     seeds = [s["worker_seeds"][0] for s in sessions(pg_url, spec.name).values()]
     assert len(seeds) == 3 and len(set(seeds)) == 3
-    params = [tuple(sorted(t.params.items())) for t in trials_of(pg_url, spec.name)]
+    trials = trials_of(pg_url, spec.name)
+    params = [tuple(sorted(t.params.items())) for t in trials]
     assert len(params) == len(set(params)), "two sessions repeated each other's parameter sets"
+    assert sum(t.state == TrialState.COMPLETE for t in trials) == 20  # exactly, not 20 + k
+    failed = [t.user_attrs["fail_reason"] for t in trials if t.state == TrialState.FAIL]
+    assert all(r.startswith("surplus") for r in failed)
 
 
 # ------------------------------------------------------------------- 10: smaller ones
@@ -553,6 +557,15 @@ def test_storage_must_be_a_journal(target, write_study, tmp_path, cli, monkeypat
     assert code == 2 and target in one_line_error(err)
     assert Path("some.txt").read_text() == "my notes\n"
     assert not Path("/dev/null.lock").exists() and not Path("some.txt.lock").exists()
+
+
+def test_output_files_are_readable_like_any_other(tmp_path):
+    from reports._files import write_text
+
+    write_text(tmp_path / "a.txt", "x")
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o666 & ~mask
 
 
 def test_spreadsheet_formulas_are_neutralised_in_csv(tmp_path):

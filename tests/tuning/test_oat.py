@@ -234,25 +234,20 @@ def test_same_seed_same_trials_and_a_resumed_study_continues_where_it_stopped(wr
 
 
 def test_sigkilled_study_resumes_to_the_same_points(write_study, tmp_path):
-    """Killed mid-trial, then resumed: the dead trial is run again and the complete trials are
-    the same points, in the same order, as an uninterrupted run's."""
-    from .test_workers import SLOWER, kill_while_running, trials_of
+    """Killed mid-trial, then resumed: the lost trial is proposed again and the complete trials
+    are the same points, in the same order, as an uninterrupted run's."""
+    from .test_workers import SLOWER, kill_mid_search, trials_of
 
     spec = load_study(str(write_study(suite=SLOWER, sampler=oat())))
     killed, whole = str(tmp_path / "killed.journal"), str(tmp_path / "whole.journal")
     args = ["--study", spec.path, "--trials", 12, "--no-confirm", "-q"]
-    for _ in range(5):  # the kill must land while a trial runs
-        kill_while_running([*args, "--storage", killed], tmp_path, killed, spec.name)
-        if any(t.state == TrialState.RUNNING for t in trials_of(killed, spec.name)):
-            break
-    assert any(t.state == TrialState.RUNNING for t in trials_of(killed, spec.name))
+    kill_mid_search([*args, "--storage", killed], tmp_path, killed, spec.name)
     for url in (killed, whole):
         proc = gw_tune_subprocess(*args, "--storage", url, cwd=tmp_path)
         assert proc.wait(timeout=300) == 0, proc.communicate()
     done = [[t.params for t in trials_of(url, spec.name) if t.state == TrialState.COMPLETE]
             for url in (killed, whole)]
     assert len(done[0]) == 12 and done[0] == done[1]
-    assert any(t.state == TrialState.FAIL for t in trials_of(killed, spec.name))
 
 
 def test_final_space_runs_resumes_and_reports(tmp_path, cli):

@@ -1,5 +1,4 @@
-"""Processes: a SIGKILLed worker's study resumes exactly; 3 workers share PostgreSQL or the
-journal."""
+"""Processes: a SIGKILLed study resumes exactly; 3 evaluators share PostgreSQL or the journal."""
 
 from __future__ import annotations
 
@@ -28,21 +27,22 @@ def trials_of(url: str, name: str) -> list[optuna.trial.FrozenTrial]:
         return []
 
 
-def kill_while_running(args, cwd, url, name, min_complete=3, timeout=120.0):
-    """Start gw-tune, SIGKILL it once min_complete trials are done and one is RUNNING."""
+def kill_mid_search(args, cwd, url, name, min_complete=3, timeout=120.0):
+    """Start gw-tune and SIGKILL it once min_complete trials are stored, while it still searches
+    (its next trials are in flight: in its evaluators, not yet in the storage)."""
     proc = gw_tune_subprocess(*args, cwd=cwd)
     deadline = time.monotonic() + timeout
     try:
         while time.monotonic() < deadline:
-            trials = trials_of(url, name)
-            states = Counter(t.state for t in trials)
-            if states[TrialState.COMPLETE] >= min_complete and states[TrialState.RUNNING]:
+            done = sum(t.state == TrialState.COMPLETE for t in trials_of(url, name))
+            if done >= min_complete:
+                assert proc.poll() is None, f"gw-tune ended before the kill: {proc.communicate()}"
                 os.kill(proc.pid, signal.SIGKILL)
                 proc.wait()
                 return
             assert proc.poll() is None, f"gw-tune ended early: {proc.communicate()}"
             time.sleep(0.02)
-        pytest.fail("no RUNNING trial seen in time")
+        pytest.fail(f"{min_complete} complete trials not seen in time")
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -50,33 +50,25 @@ def kill_while_running(args, cwd, url, name, min_complete=3, timeout=120.0):
 
 
 def test_sigkill_then_resume(write_study, tmp_path):
+    """kill -9 mid-search loses only the trials in flight: nothing is left RUNNING or failed,
+    the stored trials stay as they were, and the same command completes exactly the count."""
     spec = load_study(str(write_study(suite=SLOWER)))
     url = str(tmp_path / "kill.journal")
     args = ["--study", spec.path, "--trials", 12, "--storage", url, "-q"]
-    for _ in range(5):  # the kill must land while a trial runs
-        kill_while_running(args, tmp_path, url, spec.name)
-        if any(t.state == TrialState.RUNNING for t in trials_of(url, spec.name)):
-            break
+    kill_mid_search(args, tmp_path, url, spec.name)
     before = {t.number: t.values
               for t in trials_of(url, spec.name) if t.state == TrialState.COMPLETE}
-    running = [t.number for t in trials_of(url, spec.name) if t.state == TrialState.RUNNING]
-    assert running, "the kill left no RUNNING trial to recover"
+    assert 3 <= len(before) < 12
+    assert all(t.state == TrialState.COMPLETE for t in trials_of(url, spec.name))
 
     proc = gw_tune_subprocess(*args, cwd=tmp_path)
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     trials = trials_of(url, spec.name)
     states = Counter(t.state for t in trials)
-    assert states[TrialState.COMPLETE] == 12
-    assert states[TrialState.RUNNING] == 0 and states[TrialState.WAITING] == 0
-    after = {t.number: t.values for t in trials if t.state == TrialState.COMPLETE}
+    assert states == {TrialState.COMPLETE: 12}
+    after = {t.number: t.values for t in trials}
     assert all(after[n] == v for n, v in before.items()), "a completed trial was lost or changed"
-    for number in running:
-        dead = trials[number]
-        assert dead.state == TrialState.FAIL and "died" in dead.user_attrs["fail_reason"]
-        retry = [t for t in trials if t.user_attrs.get("retry_of") == number]
-        assert len(retry) == 1  # the same parameters again (those it had drawn before the kill)
-        assert dead.params.items() <= retry[0].params.items()
 
 
 @pytest.mark.parametrize("where", ["postgresql", "journal-default"])
@@ -93,17 +85,17 @@ def test_three_workers(where, write_study, tmp_path, request):
     assert proc.returncode == 0, err
     trials = trials_of(url, spec.name)
     states = Counter(t.state for t in trials)
-    assert 15 <= states[TrialState.COMPLETE] <= 15 + 3 - 1
-    assert states[TrialState.FAIL] == 0 and states[TrialState.RUNNING] == 0
+    assert states == {TrialState.COMPLETE: 15}  # exactly the count: one sampler asks for them
     baselines = Counter(t.user_attrs.get("baseline") for t in trials if "baseline" in t.user_attrs)
     assert baselines == {"paper-final": 1, "initial": 1}
     workers = {t.user_attrs["worker"] for t in trials}
-    assert len(workers) == 3, "every worker process ran trials"
+    assert len(workers) == 3, "every evaluator process ran trials"
     sessions = [v for k, v in optuna.load_study(study_name=spec.name, storage=url if where ==
                 "postgresql" else optuna.storages.JournalStorage(
                     optuna.storages.journal.JournalFileBackend(url))).user_attrs.items()
                 if k.startswith("session:")]
-    assert len(sessions) == 1 and len(sessions[0]["worker_seeds"]) == 3
+    assert len(sessions) == 1 and len(sessions[0]["worker_seeds"]) == 1  # one sampler
+    assert len(sessions[0]["workers"]) == 1 + 3 and sessions[0]["ended"]
 
 
 @pytest.mark.parametrize("workers", [1, 2])
@@ -131,7 +123,7 @@ def test_ctrl_c_then_resume(workers, write_study, tmp_path):
     out, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
     states = Counter(t.state for t in trials_of(url, spec.name))
-    assert 60 <= states[TrialState.COMPLETE] <= 61 and states[TrialState.RUNNING] == 0
+    assert states == {TrialState.COMPLETE: 60}
 
 
 def test_trial_killed_before_it_named_its_worker_is_reaped(write_study, tmp_path):
@@ -179,3 +171,29 @@ time.sleep(60)
     holder.wait()
     blocked.join(timeout=5)
     assert not blocked.is_alive(), "the killed holder's lock was not released"
+
+
+def test_same_seed_and_workers_give_the_same_trials(write_study, tmp_path):
+    """Two evaluators finish in any order; the sampler asks and tells in a fixed one."""
+    spec = load_study(str(write_study()))
+    urls = [str(tmp_path / f"{i}.journal") for i in range(2)]
+    for url in urls:
+        proc = gw_tune_subprocess("--study", spec.path, "--trials", 16, "--workers", 2,
+                                  "--storage", url, "--no-confirm", "-q", cwd=tmp_path)
+        assert proc.wait(timeout=300) == 0, proc.communicate()
+    runs = [[(t.params, t.values) for t in trials_of(url, spec.name)] for url in urls]
+    assert len(runs[0]) == 16 and runs[0] == runs[1]
+
+
+def test_workers_default_to_every_core(write_study, tmp_path):
+    from agent import usable_cores
+
+    spec = load_study(str(write_study()))
+    url = str(tmp_path / "auto.journal")
+    proc = gw_tune_subprocess("--study", spec.path, "--trials", 4, "--storage", url,
+                              "--no-confirm", "-q", cwd=tmp_path)
+    assert proc.wait(timeout=300) == 0, proc.communicate()
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(url))
+    (session,) = [v for k, v in optuna.load_study(study_name=spec.name, storage=storage)
+                  .user_attrs.items() if k.startswith("session:")]
+    assert session["worker_count"] == usable_cores()

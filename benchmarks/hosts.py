@@ -1,0 +1,83 @@
+"""Scale-out: two `gw-tune` commands ("hosts") with two workers each on one PostgreSQL study.
+
+    python benchmarks/hosts.py --pg URL [--trials 200] [--json]
+
+Both commands are started at once, as two hosts would be, on a throw-away copy of the final
+study (deleted afterwards): `gw-tune --study COPY --trials N --workers 2 --no-confirm --storage
+URL`. Printed: each command's exit code and wall time, the COMPLETE trials the study holds
+(exactly N is the target), its other trials (surplus ones, stored FAIL, come from the two
+finishing at once), and each session's sampler + storage overhead per trial.
+A second round does the same with the near-free objective (`iterations: 2`, 5 × N trials).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from collections import Counter
+from pathlib import Path
+
+import optuna
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def two_hosts(pg: str, trials: int, iterations: int | None) -> dict[str, object]:
+    name = f"hosts-{uuid.uuid4().hex[:8]}"
+    with tempfile.TemporaryDirectory() as tmp:
+        text = (REPO / "studies" / "final.yaml").read_text()
+        text = re.sub(r"(?m)^name: .*$", f"name: {name}", text, count=1)
+        if iterations is not None:
+            text = re.sub(r"(?m)^(  iterations: )\d+", rf"\g<1>{iterations}", text, count=1)
+        study = Path(tmp) / "study.yaml"
+        study.write_text(text)
+        args = [sys.executable, "-m", "gw_tune.cli", "--study", str(study), "--trials",
+                str(trials), "--workers", "2", "--no-confirm", "-q", "--storage", pg]
+        env = {**os.environ, "PYTHONPATH": str(REPO)}
+        start = time.perf_counter()
+        procs = [subprocess.Popen(args, cwd=tmp, env=env, stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True) for _ in range(2)]
+        hosts = []
+        for p in procs:
+            _, err = p.communicate()
+            hosts.append({"exit": p.returncode, "wall_s": time.perf_counter() - start,
+                          "stderr": err.strip()[-300:]})
+    try:
+        stored = optuna.load_study(study_name=name, storage=pg)
+        states = Counter(t.state.name for t in stored.trials)
+        sessions = [v for k, v in sorted(stored.user_attrs.items()) if k.startswith("session:")]
+        overheads = [s.get("overhead_ms_per_trial") for s in sessions]
+    finally:
+        optuna.delete_study(study_name=name, storage=pg)
+    return {"trials": trials, "iterations": iterations or "final", "hosts": hosts,
+            "states": dict(states), "overhead_ms_per_trial": overheads}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--pg", required=True)
+    parser.add_argument("--trials", type=int, default=200)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    rounds = [two_hosts(args.pg, args.trials, None), two_hosts(args.pg, 5 * args.trials, 2)]
+    if args.json:
+        print(json.dumps(rounds, indent=2))
+        return
+    for r in rounds:
+        print(f"T = {r['iterations']}, {r['trials']} trials: states {r['states']}; hosts "
+              + "; ".join(f"exit {h['exit']} in {h['wall_s']:.1f} s" for h in r["hosts"])
+              + "; overhead ms/trial " + ", ".join(f"{o:.1f}" for o in r["overhead_ms_per_trial"]))
+        for h in r["hosts"]:
+            if h["exit"]:
+                print("   ", h["stderr"])
+
+
+if __name__ == "__main__":
+    main()

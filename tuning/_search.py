@@ -1,0 +1,448 @@
+"""The search loop: one sampler in this process, the suite evaluated by forked evaluators.
+
+The sampler works on an in-memory *shadow* of the stored study: the stored trials it has seen,
+plus the trials this process has in flight. A finished trial goes to the storage in one write
+(`create_new_trial` with the whole trial as its template: parameters, values, constraint and
+user attrs in one journal record or one database transaction), where asking and telling through
+the storage would cost a write per parameter and per attribute (on PostgreSQL about 70 ms a
+trial against 33 ms: benchmarks/trial_overhead.py).
+
+Trials are asked and told in a fixed order, whatever the evaluators' timing: trial n is asked
+once trial n − depth has been told (depth = evaluators + 1, so an evaluator never waits for the
+sampler), so the same seed and evaluator count give the same trials. Trials in flight are not in
+the storage: a killed run loses them and nothing else, and leaves nothing RUNNING behind. The
+exception is an enqueued trial (a baseline, a dead worker's retry): it is claimed in the storage
+as Optuna's ask claims it, so no other process runs it twice.
+"""
+
+from __future__ import annotations
+
+import collections
+import copy
+import dataclasses
+import math
+import multiprocessing
+import os
+import signal
+import time
+from collections.abc import Callable
+from multiprocessing.connection import Connection, wait
+from typing import Any
+
+import optuna
+from optuna.storages import BaseStorage
+from optuna.storages._heartbeat import BaseHeartbeat
+from optuna.trial import FrozenTrial, TrialState
+
+from tuning import _schema as schema
+from tuning._objective import constraint_value, evaluate, suggest
+from tuning._processes import STOP_SIGNALS, die_with_parent
+from tuning._spec import StudySpec
+from tuning._storage import MAX_RETRIES, worker_id
+
+SYNC_INTERVAL = 1.0
+"""Seconds between reads of the storage for other processes' trials (and enqueued ones)."""
+FINISHED = (TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED)
+MAX_FAILURES = 25  # consecutive failed trials before the search gives up
+SURPLUS = "surplus: the study already held its count when this trial finished (another process)"
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What an evaluator sends back for one parameter set."""
+
+    runs: dict[str, list[Any]] | None
+    aggregates: dict[str, float] | None
+    wall: float
+    worker: str
+    error: str | None = None
+
+
+def evaluate_params(spec: StudySpec, values: dict[str, Any]) -> Outcome:
+    """The study's suite for one point of its search space (never raises: errors are outcomes)."""
+    start = time.perf_counter()
+    try:
+        params = spec.params_from(values)
+        runs, agg = evaluate(spec, params)
+        bad = [o.metric for o in spec.objectives if not math.isfinite(agg[o.metric])]
+        if bad:
+            raise ValueError(f"objective {', '.join(bad)} is not finite: "
+                             f"{[agg[o.metric] for o in spec.objectives]}")
+        columns = {str(k): v for k, v in runs.to_dict(orient="list").items()}
+        return Outcome(columns, agg, time.perf_counter() - start, worker_id())
+    except Exception as exc:  # noqa: BLE001 — the trial fails with its reason, the search goes on
+        return Outcome(None, None, time.perf_counter() - start, worker_id(),
+                       f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+
+
+# ----------------------------------------------------------------------------- evaluators
+
+class EvaluatorDied(RuntimeError):
+    """An evaluator process ended (killed, out of memory) with jobs of its own unanswered."""
+
+    def __init__(self, lost: list[int]) -> None:
+        super().__init__(f"an evaluator process died; lost jobs {lost}")
+        self.lost = lost
+
+
+class Evaluators:
+    """K forked processes running `evaluate_params`; they share the parent's built environments
+    and compiled kernel copy-on-write, ignore Ctrl-C (the parent decides) and die with it."""
+
+    def __init__(self, spec: StudySpec, count: int) -> None:
+        ctx = multiprocessing.get_context("fork")
+        self.spec = spec
+        self.procs: list[Any] = []
+        self.conns: list[Connection] = []
+        self.pending: list[list[int]] = []
+        self.done: dict[int, Outcome] = {}
+        for i in range(count):
+            mine, theirs = ctx.Pipe()
+            proc = ctx.Process(target=_evaluator_main, args=(spec, theirs, os.getpid()),
+                               name=f"gw-tune-evaluator-{i}", daemon=True)
+            proc.start()
+            theirs.close()
+            self.procs.append(proc)
+            self.conns.append(mine)
+            self.pending.append([])
+
+    def ids(self) -> list[str]:
+        return [worker_id(p.pid) for p in self.procs]
+
+    def submit(self, job: int, values: dict[str, Any]) -> None:
+        """Give `job` to the evaluator with the fewest jobs waiting (ties: the first)."""
+        i = min(range(len(self.procs)), key=lambda k: len(self.pending[k]))
+        self.conns[i].send((job, values))
+        self.pending[i].append(job)
+
+    def result(self, job: int) -> Outcome:
+        """Wait for `job`'s outcome (collecting any other that arrives meanwhile)."""
+        while job not in self.done:
+            ready = wait([*self.conns, *(p.sentinel for p in self.procs)])
+            for i, (conn, proc) in enumerate(zip(self.conns, self.procs, strict=True)):
+                if conn in ready:
+                    try:
+                        number, outcome = conn.recv()
+                    except EOFError:
+                        raise EvaluatorDied(self.pending[i]) from None
+                    self.pending[i].remove(number)
+                    self.done[number] = outcome
+                elif proc.sentinel in ready and not conn.poll():
+                    raise EvaluatorDied(self.pending[i])
+        return self.done.pop(job)
+
+    def close(self) -> None:
+        for conn in self.conns:  # a sentinel, not EOF: the other evaluators hold copies of the pipe
+            try:
+                conn.send(None)
+            except OSError:
+                pass
+            conn.close()
+        for proc in self.procs:
+            proc.join(timeout=1.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+
+
+def _evaluator_main(spec: StudySpec, conn: Connection, parent: int) -> None:
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    die_with_parent(parent)
+    while True:
+        try:
+            message = conn.recv()
+        except (EOFError, OSError):
+            return
+        if message is None:
+            return
+        job, values = message
+        conn.send((job, evaluate_params(spec, values)))
+
+
+class _InProcess:
+    """The one-worker case: evaluate in this process, when the result is asked for."""
+
+    def __init__(self, spec: StudySpec) -> None:
+        self.spec = spec
+        self.jobs: dict[int, dict[str, Any]] = {}
+
+    def ids(self) -> list[str]:
+        return []
+
+    def submit(self, job: int, values: dict[str, Any]) -> None:
+        self.jobs[job] = values
+
+    def result(self, job: int) -> Outcome:
+        return evaluate_params(self.spec, self.jobs.pop(job))
+
+    def close(self) -> None:
+        self.jobs.clear()
+
+
+# ----------------------------------------------------------------------------- the shadow
+
+@dataclasses.dataclass
+class _Ticket:
+    """A trial in flight: its shadow trial and, for an enqueued one, its stored trial id."""
+
+    job: int
+    trial: optuna.Trial
+    values: dict[str, Any]
+    claimed: int | None = None
+
+
+class Search:
+    """The stored study, its in-memory shadow and the sampler that works on the shadow."""
+
+    def __init__(self, spec: StudySpec, study: optuna.Study,
+                 sampler: optuna.samplers.BaseSampler, session: str = "") -> None:
+        self.spec, self.study, self.session = spec, study, session
+        self.others_open = False
+        """Another session of this study has not ended: it may be storing trials too."""
+        self.storage: BaseStorage = study._storage  # noqa: SLF001 — one write per trial
+        self.shadow = optuna.create_study(directions=study.directions, sampler=sampler)
+        self.known: set[int] = set()
+        """Stored trial ids the shadow holds (its own finished trials among them)."""
+        self.complete = 0
+        self.waiting = 0
+        self.others_pace = 0
+        """The most trials other processes completed between two reads (0: none seen)."""
+        self.synced_at = -math.inf
+        self.overhead = 0.0
+        self.overheads: list[float] = []
+        """Per trial told, the seconds this process spent outside the evaluations: sampling,
+        reading and writing the storage, progress (the sampler + storage overhead)."""
+        self.sync(force=True)
+
+    def sync(self, *, force: bool = False) -> None:
+        """Copy the storage's finished trials the shadow lacks (other processes', earlier
+        sessions'); at most every `SYNC_INTERVAL` seconds unless forced."""
+        if not force and time.monotonic() - self.synced_at < SYNC_INTERVAL:
+            return
+        trials = self.study.get_trials(deepcopy=False)
+        others = 0
+        for t in trials:
+            if t.state in FINISHED and t._trial_id not in self.known:  # noqa: SLF001
+                others += t.state == TrialState.COMPLETE and self.synced_at > -math.inf
+                self.known.add(t._trial_id)  # noqa: SLF001
+                # Not `add_trial`: it refuses a baseline's value outside the searched range,
+                # which Optuna stores (with a warning) when such a baseline is enqueued.
+                self.shadow._storage.create_new_trial(self.shadow._study_id,  # noqa: SLF001
+                                                      template_trial=t)
+        self.complete = sum(t.state == TrialState.COMPLETE for t in trials)
+        self.waiting = sum(t.state == TrialState.WAITING for t in trials)
+        self.others_pace = max(self.others_pace, others)
+        self.others_open = bool(schema.open_sessions(self.study.user_attrs, self.session))
+        self.synced_at = time.monotonic()
+
+    def ask(self, job: int) -> _Ticket:
+        """The next trial: an enqueued one claimed from the storage if there is one, else the
+        sampler's."""
+        claimed = self.study._pop_waiting_trial_id() if self.waiting else None  # noqa: SLF001
+        if claimed is None:
+            self.waiting = 0
+            trial = self.shadow.ask()
+        else:
+            stored = self.storage.get_trial(claimed)
+            schema.write_trial_attrs(self.storage, claimed, {schema.ATTR_WORKER: worker_id()})
+            _heartbeat(self.storage, [claimed])
+            self.shadow.enqueue_trial(stored.system_attrs.get("fixed_params", stored.params),
+                                      user_attrs=stored.user_attrs)
+            trial = self.shadow.ask()
+            self.waiting -= 1
+        return _Ticket(job, trial, suggest(trial, self.spec.search), claimed)
+
+    def tell(self, ticket: _Ticket, outcome: Outcome, *, target: int,
+             behind: int) -> FrozenTrial:
+        """Tell the shadow and store the finished trial (one write); returns it as stored.
+
+        While another session is open, near the study's count (`behind` more of this process's
+        trials in flight, the others' recent pace) a complete trial is stored RUNNING first and
+        completed only if fewer than `target` trials numbered before it are complete or being
+        completed: the storage hands out numbers one at a time, so hosts finishing at once never
+        overshoot. One that comes too late is stored FAIL as surplus.
+        """
+        trial = ticket.trial
+        if outcome.error is None:
+            assert outcome.runs is not None and outcome.aggregates is not None
+            agg = outcome.aggregates
+            for name in self.spec.constraints:
+                trial.set_constraint(name, constraint_value(self.spec, name, agg))
+            values = [agg[o.metric] for o in self.spec.objectives]
+            frozen = self.shadow.tell(trial, values)
+            attrs = schema.result_attrs(self.spec.params_from(ticket.values), outcome.runs, agg,
+                                        outcome.wall, outcome.worker)
+        else:
+            frozen = self.shadow.tell(trial, state=TrialState.FAIL)
+            attrs = schema.failure_attrs(outcome.error, outcome.wall, outcome.worker)
+        stored = copy.copy(frozen)
+        stored.user_attrs = {**frozen.user_attrs, **attrs}
+        near = self.others_open and self.complete + behind + 1 + self.margin() >= target
+        if ticket.claimed is not None:
+            self._finish_claimed(ticket.claimed, stored, target if near else None)
+        elif stored.state != TrialState.COMPLETE or not near:
+            stored._trial_id = self.storage.create_new_trial(  # noqa: SLF001
+                self.study._study_id, template_trial=stored)  # noqa: SLF001
+        else:
+            pending = copy.copy(stored)
+            pending.state = TrialState.RUNNING
+            pending.datetime_complete = None
+            stored._trial_id = self.storage.create_new_trial(  # noqa: SLF001
+                self.study._study_id, template_trial=pending)  # noqa: SLF001
+            self._complete_within(stored, target)
+        self.known.add(stored._trial_id)  # noqa: SLF001
+        return stored
+
+    def margin(self) -> int:
+        """How many trials other open sessions may complete unseen: a generous multiple of their
+        pace between two reads."""
+        return 4 * self.others_pace + 64
+
+    def _complete_within(self, stored: FrozenTrial, target: int) -> None:
+        """Complete the RUNNING trial `stored` if it is within the study's count, else fail it."""
+        trial_id = stored._trial_id  # noqa: SLF001
+        number = self.storage.get_trial_number_from_id(trial_id)
+        stored.number = number
+        trials = self.study.get_trials(deepcopy=False)
+        ahead = sum(t.number < number and (t.state == TrialState.COMPLETE or (
+            t.state == TrialState.RUNNING and t.values is not None)) for t in trials)
+        self.complete = sum(t.state == TrialState.COMPLETE for t in trials)  # the loop adds one
+        if ahead < target:
+            self.storage.set_trial_state_values(trial_id, TrialState.COMPLETE, stored.values)
+            return
+        schema.write_trial_attrs(self.storage, trial_id, {schema.ATTR_FAIL: SURPLUS})
+        self.storage.set_trial_state_values(trial_id, TrialState.FAIL)
+        stored.state = TrialState.FAIL
+        stored.user_attrs = {**stored.user_attrs, schema.ATTR_FAIL: SURPLUS}
+
+    def _finish_claimed(self, trial_id: int, stored: FrozenTrial, target: int | None) -> None:
+        """An enqueued trial, claimed in the storage: its writes one by one (a few per study);
+        with `target`, completed only within the study's count."""
+        stored._trial_id = trial_id  # noqa: SLF001
+        for name, value in stored.params.items():
+            dist = stored.distributions[name]
+            self.storage.set_trial_param(trial_id, name, dist.to_internal_repr(value), dist)
+        schema.write_trial_attrs(self.storage, trial_id, stored.user_attrs)
+        for key, value in stored.system_attrs.items():
+            if key.startswith("constraints"):
+                self.storage.set_trial_system_attr(trial_id, key, value)
+        try:
+            if stored.state == TrialState.COMPLETE and target is not None:
+                self.storage.set_trial_state_values(trial_id, TrialState.RUNNING, stored.values)
+                self._complete_within(stored, target)
+            else:
+                self.storage.set_trial_state_values(trial_id, stored.state, stored.values)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            stored.state = TrialState.FAIL  # judged dead by another process; its retry is queued
+
+    def drop(self, ticket: _Ticket, reason: str, *, again: bool = True) -> None:
+        """A trial that will never finish here: failed in the shadow; a claimed one failed in the
+        storage too and, with `again`, enqueued again (it is not this process's to lose)."""
+        self.shadow.tell(ticket.trial, state=TrialState.FAIL)
+        if ticket.claimed is None:
+            return
+        stored = self.storage.get_trial(ticket.claimed)
+        schema.write_trial_attrs(self.storage, ticket.claimed, {schema.ATTR_FAIL: reason})
+        try:
+            self.storage.set_trial_state_values(ticket.claimed, TrialState.FAIL)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            return
+        if again and schema.retries(stored) < MAX_RETRIES:
+            self.study.enqueue_trial(ticket.values, user_attrs=schema.retry_attrs(stored))
+
+
+def _heartbeat(storage: BaseStorage, trial_ids: list[int]) -> None:
+    """Optuna's heartbeat for the claimed trials in flight (RDB storages with one), so a dead
+    host's claimed trial is failed and retried by the others."""
+    if isinstance(storage, BaseHeartbeat) and storage.get_heartbeat_interval() is not None:
+        for trial_id in trial_ids:
+            storage.record_heartbeat(trial_id)
+
+
+# ----------------------------------------------------------------------------- the loop
+
+def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSampler, *,
+           target: int, workers: int, stop: Any, log: Callable[[str], None], session: str = "",
+           on_evaluators: Callable[[list[str]], None] = lambda _: None,
+           progress: Callable[[], None] = lambda: None) -> list[float]:
+    """Ask, evaluate and tell until the study holds `target` COMPLETE trials, `stop` is set, or
+    `MAX_FAILURES` trials fail in a row; returns each told trial's overhead in seconds
+    (`Search.overheads`)."""
+    state = Search(spec, study, sampler, session)
+    flight: collections.deque[_Ticket] = collections.deque()
+    try:
+        _loop(state, flight, target=target, workers=workers, stop=stop, log=log,
+              on_evaluators=on_evaluators, progress=progress)
+        return state.overheads
+    except BaseException:  # a second Ctrl-C, a dead evaluator: nothing claimed stays RUNNING
+        for ticket in flight:
+            state.drop(ticket, "the search stopped at once while it ran")
+        raise
+
+
+def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, workers: int,
+          stop: Any, log: Callable[[str], None], on_evaluators: Callable[[list[str]], None],
+          progress: Callable[[], None]) -> None:
+    spec, study = state.spec, state.study
+    depth = 1 if workers == 1 else workers + 1
+    with _evaluators(spec, workers) as pool:
+        on_evaluators(pool.ids())
+        streak, job = 0, 0
+        beat = time.monotonic()
+        busy = time.perf_counter()  # the sampler's and the storage's time since the last tell
+        while True:
+            state.sync()
+            if time.monotonic() - beat > 1.0:
+                beat = time.monotonic()
+                _heartbeat(state.storage, [t.claimed for t in flight if t.claimed is not None])
+                optuna.storages.fail_stale_trials(study)
+            while (not stop.is_set() and streak < MAX_FAILURES and len(flight) < depth
+                   and state.complete + len(flight) < target):
+                ticket = state.ask(job)
+                job += 1
+                pool.submit(ticket.job, ticket.values)
+                flight.append(ticket)
+            if not flight:
+                break
+            ticket = flight[0]
+            state.overhead += time.perf_counter() - busy
+            try:
+                outcome = pool.result(ticket.job)
+            except EvaluatorDied:
+                log(f"an evaluator process died: the {len(flight)} trial(s) in flight are lost "
+                    f"(enqueued ones are queued again); run the same command to continue")
+                raise
+            busy = time.perf_counter()
+            flight.popleft()
+            stored = state.tell(ticket, outcome, target=target, behind=len(flight))
+            if stored.state == TrialState.COMPLETE:
+                state.complete += 1
+                streak = 0
+            elif outcome.error is None:
+                log(f"trial {stored.number} was not needed: the study already held {target} "
+                    f"complete trials when it finished (another process got there first)")
+            else:
+                streak += 1
+                log(f"trial {stored.number} failed: {outcome.error}")
+                if streak == MAX_FAILURES:
+                    log(f"{MAX_FAILURES} trials failed in a row: the search stops")
+            progress()
+            state.overhead += time.perf_counter() - busy
+            state.overheads.append(state.overhead)
+            state.overhead, busy = 0.0, time.perf_counter()
+
+
+@dataclasses.dataclass
+class _Pool:
+    inner: Evaluators | _InProcess
+
+    def __enter__(self) -> Evaluators | _InProcess:
+        return self.inner
+
+    def __exit__(self, *exc: object) -> None:
+        self.inner.close()
+
+
+def _evaluators(spec: StudySpec, workers: int) -> _Pool:
+    return _Pool(_InProcess(spec) if workers == 1 else Evaluators(spec, workers))
