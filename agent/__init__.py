@@ -16,7 +16,7 @@ from agent._environment import (
                                 usable_cores,
 )
 from agent._errors import ConfigError
-from agent._kernel import warm_up
+from agent._kernel import kernel_ready, warm_up
 from agent._params import MAX_ITERATIONS, Params
 from agent._simulate import METRICS, REGIMES, Result, Series, simulate
 from agent._suite import SUITE_COLUMNS, run_suite, suite_runs
@@ -29,4 +29,4 @@ __all__ = ["ABLATIONS", "MAX_ITERATIONS", "METRICS", "REGIMES", "SUITE", "SUITE_
            "Series", "build_environment", "clear_cache", "did_you_mean", "load_yaml_file",
            "make_environment", "parse_name",
            "prepare_environments", "run_suite", "simulate", "suite_runs", "usable_cores",
-           "variant_flags", "warm_up"]
+           "variant_flags", "warm_up", "kernel_ready"]

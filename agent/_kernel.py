@@ -87,6 +87,11 @@ def run_kernel(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
 _warm = False
 
 
+def kernel_ready() -> bool:
+    """Whether this process has the compiled kernel loaded (`warm_up` has run)."""
+    return _warm
+
+
 def warm_up() -> None:
     """Compile (or load from cache) before the first timed run, so MTI measures the model."""
     global _warm

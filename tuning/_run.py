@@ -16,7 +16,7 @@ import optuna
 from optuna.study import StudyDirection
 from optuna.trial import TrialState
 
-from agent import Params, prepare_environments, usable_cores, warm_up
+from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
 from tuning import _schema as schema
 from tuning._oat import oat_sampler, start_values
 from tuning._processes import STOP_SIGNALS
@@ -253,12 +253,27 @@ def _graceful_interrupt(stop: Any, log: Callable[[str], None]) -> Iterator[None]
 
 
 def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
-    """Build every environment once here, so forked workers share them (copy-on-write)."""
+    """Build every environment once here, so forked evaluators share them (copy-on-write), and
+    load the compiled kernel; on a fresh install numba compiles it meanwhile in a process of its
+    own (into its on-disk cache, which this process then loads), alongside the building."""
     t0 = time.perf_counter()
+    compiling = _compile_aside()
     prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))
+    if compiling is not None:
+        compiling.join()
     warm_up()
     log(f"{spec.suite.draws * len(spec.suite.envs)} environments ready in "
         f"{time.perf_counter() - t0:.1f} s (built, or read from the environment cache)")
+
+
+def _compile_aside() -> Any:
+    """A forked process that compiles or loads the kernel (None if this process has it)."""
+    if kernel_ready() or usable_cores() < 2:
+        return None
+    process = multiprocessing.get_context("fork").Process(target=warm_up, daemon=True,
+                                                          name="gw-tune-compile")
+    process.start()
+    return process
 
 
 MAX_WORKERS_PER_CORE = 4

@@ -19,11 +19,14 @@ Study attrs:
                          checkpoint c (the pick, the race's runs, the held-out test)
 
 Trial attrs:
-    worker               the worker id of the process that ran it (`tuning._storage.worker_id`)
-    agent_params         the full agent `Params` it ran
-    runs                 its per-(draw, environment) metrics, as columns
-    aggregates           the metric means, `deaths` and `death_rate` over those runs
-    wall_time            seconds spent in the objective
+    result               one attr (one row to write and read on an RDB storage) holding:
+      worker             the id of the process that evaluated it (`tuning._storage.worker_id`)
+      agent_params       the full agent `Params` it ran
+      runs               its per-(draw, environment) metrics, as columns
+      aggregates         the metric means, `deaths` and `death_rate` over those runs
+      wall_time          seconds spent in the evaluation
+    (gw-tune before 0.2 stored those five as attrs of their own; they are still read.)
+    worker               of an enqueued trial while it runs: the process that claimed it
     fail_reason          why it failed, one line
     baseline             the preset or parameter file an enqueued baseline repeats
     retries, retry_of    on a trial enqueued again after its worker died: how often, and which trial
@@ -62,6 +65,7 @@ ATTR_RUNS = "runs"
 ATTR_AGGREGATES = "aggregates"
 ATTR_WALL = "wall_time"
 ATTR_FAIL = "fail_reason"
+ATTR_RESULT = "result"
 ATTR_BASELINE = "baseline"
 ATTR_RETRIES = "retries"
 ATTR_RETRY_OF = "retry_of"
@@ -78,8 +82,17 @@ def result_attrs(params: Params, runs: dict[str, list[Any]], aggregates: dict[st
                  wall: float, worker: str) -> dict[str, Any]:
     """The user attrs of a complete trial: who ran it, the full parameter set, every run's
     metrics (as columns), their aggregates and the objective's wall time."""
-    return {ATTR_WORKER: worker, ATTR_PARAMS: params.to_dict(), ATTR_RUNS: runs,
-            ATTR_AGGREGATES: aggregates, ATTR_WALL: wall}
+    return {ATTR_RESULT: {ATTR_WORKER: worker, ATTR_PARAMS: params.to_dict(), ATTR_RUNS: runs,
+                          ATTR_AGGREGATES: aggregates, ATTR_WALL: wall}}
+
+
+def _field(trial: FrozenTrial, key: str) -> Any:
+    """One part of a trial's result: inside its `result` attr, or (stored by gw-tune before
+    0.2, and `worker` on a claimed trial still running) an attr of its own."""
+    result = trial.user_attrs.get(ATTR_RESULT)
+    if isinstance(result, dict) and key in result:
+        return result[key]
+    return trial.user_attrs.get(key)
 
 
 def write_trial_attrs(storage: optuna.storages.BaseStorage, trial_id: int,
@@ -92,7 +105,7 @@ def write_trial_attrs(storage: optuna.storages.BaseStorage, trial_id: int,
 
 def failure_attrs(reason: str, wall: float, worker: str) -> dict[str, Any]:
     """The user attrs of a failed trial: who ran it, why it failed (one line), how long."""
-    return {ATTR_WORKER: worker, ATTR_FAIL: reason, ATTR_WALL: wall}
+    return {ATTR_FAIL: reason, ATTR_RESULT: {ATTR_WORKER: worker, ATTR_WALL: wall}}
 
 
 def record_dead_worker(study: optuna.Study, trial: FrozenTrial, reason: str) -> None:
@@ -103,17 +116,17 @@ def record_dead_worker(study: optuna.Study, trial: FrozenTrial, reason: str) -> 
 
 def trial_params(trial: FrozenTrial) -> Params:
     """The full agent parameter set a trial ran."""
-    return Params(**trial.user_attrs[ATTR_PARAMS])
+    return Params(**_field(trial, ATTR_PARAMS))
 
 
 def runs_frame(trial: FrozenTrial) -> pd.DataFrame:
     """The per-(draw, environment) metrics a trial stored."""
-    return pd.DataFrame(trial.user_attrs[ATTR_RUNS])
+    return pd.DataFrame(_field(trial, ATTR_RUNS))
 
 
 def aggregates(trial: FrozenTrial) -> dict[str, float]:
     """A trial's aggregates on the search draws (empty for a trial that did not complete)."""
-    return dict(trial.user_attrs.get(ATTR_AGGREGATES, {}))
+    return dict(_field(trial, ATTR_AGGREGATES) or {})
 
 
 def baseline_name(trial: FrozenTrial) -> str | None:
@@ -127,11 +140,11 @@ def fail_reason(trial: FrozenTrial) -> str | None:
 
 def wall_time(trial: FrozenTrial) -> float | None:
     """Seconds the trial spent in the objective (None for one that never reached it)."""
-    return trial.user_attrs.get(ATTR_WALL)
+    return _field(trial, ATTR_WALL)
 
 
 def worker_of(trial: FrozenTrial) -> str | None:
-    return trial.user_attrs.get(ATTR_WORKER)
+    return _field(trial, ATTR_WORKER)
 
 
 def retry_attrs(trial: FrozenTrial) -> dict[str, Any]:
@@ -184,7 +197,7 @@ def trial_with_params(study: optuna.Study, params: Params) -> FrozenTrial | None
     """A COMPLETE trial that ran exactly `params`, if any."""
     wanted = params.to_dict()
     for trial in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
-        if trial.user_attrs.get(ATTR_PARAMS) == wanted:
+        if _field(trial, ATTR_PARAMS) == wanted:
             return trial
     return None
 

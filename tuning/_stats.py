@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 
@@ -17,6 +18,12 @@ def rate_bounds(deaths: int, runs: int, confidence: float) -> tuple[float, float
     Each is one end of the exact two-sided interval at level 2·confidence − 1, so that each end
     alone is a one-sided bound at `confidence` (with none observed the lower bound is 0).
     """
+    return _rate_bounds(int(deaths), int(runs), float(confidence))
+
+
+@functools.lru_cache(maxsize=4096)
+def _rate_bounds(deaths: int, runs: int, confidence: float) -> tuple[float, float]:
+    """`rate_bounds`, remembered: SciPy takes ~5 ms a call, and the search makes one a trial."""
     if runs < 1:
         return 0.0, 1.0
     ci = stats.binomtest(int(deaths), int(runs)).proportion_ci(

@@ -17,7 +17,15 @@ from agent import Params, run_suite
 from reports import choose
 from tests.conftest import one_line_error
 from tests.tuning.conftest import TINY
-from tuning import HOLDOUT_FIRST_DRAW, load_study, parse_study, run_study, stored_pick, stored_spec
+from tuning import (
+    HOLDOUT_FIRST_DRAW,
+    load_study,
+    parse_study,
+    run_study,
+    stored_pick,
+    stored_spec,
+    trial_params,
+)
 
 
 def test_report_prints_its_path_and_honours_trial(made, cli, tmp_path):
@@ -39,7 +47,7 @@ def test_export_round_trip(made, cli, tmp_path):
     study = made.study()
     chosen = choose(study, stored_spec(study).selection)
     params = Params.from_yaml(path)
-    assert params == Params(**chosen.user_attrs["agent_params"])
+    assert params == trial_params(chosen)
     doc = yaml.safe_load(path.read_text())
     prov = doc["provenance"]
     assert prov["study"] == made.name and prov["trial"] == chosen.number

@@ -18,7 +18,7 @@ from optuna.trial import TrialState, create_trial
 from tests.conftest import one_line_error
 from tuning import load, load_study, open_storage, parse_study, run_study
 from tuning._oat import Rule, default_order, distribution, grid, start_values
-from tuning._schema import ATTR_OAT
+from tuning._schema import ATTR_OAT, worker_of
 
 from .conftest import TINY, gw_tune_subprocess
 
@@ -310,7 +310,7 @@ def test_two_workers_on_postgresql_stay_one_at_a_time(write_study, pg_url, tmp_p
     states = [t.state for t in study.trials]
     assert states.count(TrialState.COMPLETE) >= 36 and TrialState.FAIL not in states
     check_one_at_a_time(study, spec, ORDER)
-    assert len({t.user_attrs["worker"] for t in study.trials}) == 2
+    assert len({worker_of(t) for t in study.trials}) == 2
     steps = [t.user_attrs[ATTR_OAT]["step"] for t in oat_trials(study)]
     assert max(steps) >= len(ORDER)
     keys = [tuple(sorted(t.params.items())) for t in study.trials]

@@ -11,7 +11,7 @@ import scipy.stats
 from optuna.trial import TrialState
 
 from agent import Params, run_suite
-from tuning import load, load_study, open_storage, run_study, runs_frame
+from tuning import load, load_study, open_storage, run_study, runs_frame, trial_params, wall_time
 
 
 @pytest.fixture(params=["journal", "sqlite"])
@@ -31,7 +31,7 @@ def test_tiny_study_end_to_end(write_study, storage_url):
 
     for trial in complete:
         params = spec.params_from(trial.params)
-        assert trial.user_attrs["agent_params"] == params.to_dict()
+        assert trial_params(trial) == params
         direct = run_suite(params, iterations=spec.suite.iterations, draws=spec.suite.draws,
                            seed=spec.suite.seed, envs=spec.suite.envs)
         assert trial.values == [pytest.approx(direct.MH.mean(), abs=0),
@@ -45,7 +45,7 @@ def test_tiny_study_end_to_end(write_study, storage_url):
         lower = scipy.stats.beta.ppf(0.05, k, n - k + 1) if k else 0.0
         assert trial.constraints == {"deaths": pytest.approx(n * lower, abs=1e-9)}
         assert (trial.constraints["deaths"] > 0) == (k > 0)
-        assert trial.user_attrs["wall_time"] > 0
+        assert wall_time(trial) > 0
 
     feasible = {t.number for t in complete if t.constraints["deaths"] <= 0}
     assert {t.number for t in study.best_trials} <= feasible

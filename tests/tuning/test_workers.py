@@ -12,6 +12,7 @@ import pytest
 from optuna.trial import TrialState
 
 from tuning import load_study
+from tuning._schema import worker_of
 
 from .conftest import gw_tune_subprocess
 
@@ -88,7 +89,7 @@ def test_three_workers(where, write_study, tmp_path, request):
     assert states == {TrialState.COMPLETE: 15}  # exactly the count: one sampler asks for them
     baselines = Counter(t.user_attrs.get("baseline") for t in trials if "baseline" in t.user_attrs)
     assert baselines == {"paper-final": 1, "initial": 1}
-    workers = {t.user_attrs["worker"] for t in trials}
+    workers = {worker_of(t) for t in trials}
     assert len(workers) == 3, "every evaluator process ran trials"
     sessions = [v for k, v in optuna.load_study(study_name=spec.name, storage=url if where ==
                 "postgresql" else optuna.storages.JournalStorage(
