@@ -6,8 +6,9 @@ The final study with `iterations: 2` (a near-free objective: 180 runs of 2 steps
 --trials in one process on a fresh journal file and, with --pg, on a fresh PostgreSQL study
 (deleted afterwards). Overhead is what the search loop measures for each trial it stores: its
 time outside the evaluation — the sampler's ask, reading other processes' trials, the one write
-of the finished trial, progress (`tuning._search.Search.overheads`). Printed as the mean over
-trials 1–100 and over the last 100, and their ratio.
+of the finished trial, progress (`tuning._search.Search.overheads`) — and its two parts, the
+sampler's ask and the rest (the storage). Printed as means over trials 1–100 and over the last
+100, and their ratio.
 """
 
 from __future__ import annotations
@@ -34,10 +35,15 @@ def measure(storage: str, trials: int) -> dict[str, float]:
             import optuna
 
             optuna.delete_study(study_name=spec.name, storage=storage)
-    ms = [1000 * x for x in result.overheads]
-    first, last = statistics.mean(ms[:100]), statistics.mean(ms[-100:])
-    return {"trials": len(ms), "first_100_ms": first, "last_100_ms": last,
-            "last_over_first": last / first, "wall_s": result.elapsed}
+    total = [1000 * x for x in result.overheads]
+    sampler = [1000 * x for x in result.samplings]
+    storage = [t - s for t, s in zip(total, sampler, strict=True)]
+    out: dict[str, float] = {"trials": len(total), "wall_s": result.elapsed}
+    for part, ms in (("total", total), ("sampler", sampler), ("storage", storage)):
+        first, last = statistics.mean(ms[:100]), statistics.mean(ms[-100:])
+        out.update({f"{part}_first_100_ms": first, f"{part}_last_100_ms": last,
+                    f"{part}_last_over_first": last / first})
+    return out
 
 
 def main() -> None:
@@ -58,8 +64,11 @@ def main() -> None:
         print(json.dumps(rows, indent=2))
         return
     for name, r in rows.items():
-        print(f"{name:>10}: trials 1-100 {r['first_100_ms']:6.1f} ms, last 100 "
-              f"{r['last_100_ms']:6.1f} ms (x{r['last_over_first']:.2f}), wall {r['wall_s']:.0f} s")
+        for part in ("total", "sampler", "storage"):
+            print(f"{name:>10} {part:>8}: trials 1-100 {r[f'{part}_first_100_ms']:6.1f} ms, "
+                  f"last 100 {r[f'{part}_last_100_ms']:6.1f} ms "
+                  f"(x{r[f'{part}_last_over_first']:.2f})")
+        print(f"{name:>10}: wall {r['wall_s']:.0f} s for {r['trials']:.0f} trials")
 
 
 if __name__ == "__main__":

@@ -43,6 +43,8 @@ class RunSummary:
     """The COMPLETE trials the run aimed at (`trial_target`)."""
     overheads: list[float] = dataclasses.field(default_factory=list)
     """Per trial this run stored, seconds of sampler and storage work (`_search.Search`)."""
+    samplings: list[float] = dataclasses.field(default_factory=list)
+    """Per trial this run stored, the sampler's part of `overheads`."""
 
     @property
     def last_failure(self) -> str | None:
@@ -210,20 +212,24 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
     overheads: list[float] = []
+    samplings: list[float] = []
     try:
         with _graceful_interrupt(stop, log):
-            overheads = search(
+            overheads, samplings = search(
                 spec, study, build_sampler(spec.sampler, seed, spec), target=trials,
                 workers=workers, stop=stop, log=log, session=session_key,
                 on_evaluators=record_evaluators,
                 progress=(lambda: progress(study, start, before)) if progress else lambda: None)
     finally:  # other sessions stop counting on this one's trials (see `_search.Search.margin`)
         with contextlib.suppress(Exception):
-            schema.end_session(study, session_key, session, overhead_ms_per_trial=(
-                1000 * sum(overheads) / max(len(overheads), 1)))
+            n = max(len(overheads), 1)
+            schema.end_session(study, session_key, session,
+                               overhead_ms_per_trial=1000 * sum(overheads) / n,
+                               sampler_ms_per_trial=1000 * sum(samplings) / n)
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
-    return dataclasses.replace(_summary(study, done_before, start, trials), overheads=overheads)
+    return dataclasses.replace(_summary(study, done_before, start, trials), overheads=overheads,
+                               samplings=samplings)
 
 
 @contextlib.contextmanager

@@ -36,6 +36,7 @@ Trial attrs:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import time
 from typing import Any
@@ -93,6 +94,15 @@ def _field(trial: FrozenTrial, key: str) -> Any:
     if isinstance(result, dict) and key in result:
         return result[key]
     return trial.user_attrs.get(key)
+
+
+def sampler_view(trial: FrozenTrial) -> FrozenTrial:
+    """`trial` without its result attrs (samplers read values, constraints and the OAT tag,
+    never the per-run metrics), for the search's in-memory copy of the study."""
+    view = copy.copy(trial)
+    view.user_attrs = {k: v for k, v in trial.user_attrs.items()
+                       if k not in (ATTR_RESULT, ATTR_RUNS, ATTR_PARAMS)}
+    return view
 
 
 def write_trial_attrs(storage: optuna.storages.BaseStorage, trial_id: int,

@@ -25,6 +25,7 @@ import multiprocessing
 import os
 import signal
 import time
+import warnings
 from collections.abc import Callable
 from multiprocessing.connection import Connection, wait
 from typing import Any
@@ -209,10 +210,12 @@ class Search:
         self.others_pace = 0
         """The most trials other processes completed between two reads (0: none seen)."""
         self.synced_at = -math.inf
-        self.overhead = 0.0
+        self.overhead = self.sampling = 0.0
         self.overheads: list[float] = []
         """Per trial told, the seconds this process spent outside the evaluations: sampling,
         reading and writing the storage, progress (the sampler + storage overhead)."""
+        self.samplings: list[float] = []
+        """Per trial told, the part of its overhead spent asking the sampler."""
         self.sync(force=True)
 
     def sync(self, *, force: bool = False) -> None:
@@ -229,7 +232,7 @@ class Search:
                 # Not `add_trial`: it refuses a baseline's value outside the searched range,
                 # which Optuna stores (with a warning) when such a baseline is enqueued.
                 self.shadow._storage.create_new_trial(self.shadow._study_id,  # noqa: SLF001
-                                                      template_trial=t)
+                                                      template_trial=schema.sampler_view(t))
         self.complete = sum(t.state == TrialState.COMPLETE for t in trials)
         self.waiting = sum(t.state == TrialState.WAITING for t in trials)
         self.others_pace = max(self.others_pace, others)
@@ -360,21 +363,29 @@ def _heartbeat(storage: BaseStorage, trial_ids: list[int]) -> None:
             storage.record_heartbeat(trial_id)
 
 
+def _fail_stale(study: optuna.Study, storage: BaseStorage) -> None:
+    """Optuna's own recovery of trials whose heartbeat stopped (other hosts' claimed trials)."""
+    if isinstance(storage, BaseHeartbeat) and storage.get_heartbeat_interval() is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)
+
+
 # ----------------------------------------------------------------------------- the loop
 
 def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSampler, *,
            target: int, workers: int, stop: Any, log: Callable[[str], None], session: str = "",
            on_evaluators: Callable[[list[str]], None] = lambda _: None,
-           progress: Callable[[], None] = lambda: None) -> list[float]:
+           progress: Callable[[], None] = lambda: None) -> tuple[list[float], list[float]]:
     """Ask, evaluate and tell until the study holds `target` COMPLETE trials, `stop` is set, or
-    `MAX_FAILURES` trials fail in a row; returns each told trial's overhead in seconds
-    (`Search.overheads`)."""
+    `MAX_FAILURES` trials fail in a row; returns each told trial's overhead and the sampler's
+    part of it, in seconds (`Search.overheads`, `Search.samplings`)."""
     state = Search(spec, study, sampler, session)
     flight: collections.deque[_Ticket] = collections.deque()
     try:
         _loop(state, flight, target=target, workers=workers, stop=stop, log=log,
               on_evaluators=on_evaluators, progress=progress)
-        return state.overheads
+        return state.overheads, state.samplings
     except BaseException:  # a second Ctrl-C, a dead evaluator: nothing claimed stays RUNNING
         for ticket in flight:
             state.drop(ticket, "the search stopped at once while it ran")
@@ -396,10 +407,12 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             if time.monotonic() - beat > 1.0:
                 beat = time.monotonic()
                 _heartbeat(state.storage, [t.claimed for t in flight if t.claimed is not None])
-                optuna.storages.fail_stale_trials(study)
+                _fail_stale(study, state.storage)
             while (not stop.is_set() and streak < MAX_FAILURES and len(flight) < depth
                    and state.complete + len(flight) < target):
+                asked = time.perf_counter()
                 ticket = state.ask(job)
+                state.sampling += time.perf_counter() - asked
                 job += 1
                 pool.submit(ticket.job, ticket.values)
                 flight.append(ticket)
@@ -430,7 +443,8 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             progress()
             state.overhead += time.perf_counter() - busy
             state.overheads.append(state.overhead)
-            state.overhead, busy = 0.0, time.perf_counter()
+            state.samplings.append(state.sampling)
+            state.overhead, state.sampling, busy = 0.0, 0.0, time.perf_counter()
 
 
 @dataclasses.dataclass
