@@ -298,9 +298,9 @@ class Search:
         return stored
 
     def margin(self) -> int:
-        """How many trials other open sessions may complete unseen: a generous multiple of their
-        pace between two reads."""
-        return 4 * self.others_pace + 64
+        """How many trials other open sessions may complete unseen: twice the most they completed
+        between two reads (this process's count is at most one read old), and some."""
+        return 2 * self.others_pace + 16
 
     def _complete_within(self, stored: FrozenTrial, target: int) -> None:
         """Complete the RUNNING trial `stored` if it is within the study's count, else fail it."""
