@@ -1,9 +1,9 @@
 """Does the exported pick beat paper-final on draws no study used? (README, "Picks on fresh draws")
 
-For each sampler seed, the README's main job — `gw-tune --study final --trials 200` (search, then
-the confirmation race), in a fresh temporary journal — and then the race's pick, and for comparison
-the search's own rule-based pick (what `--no-confirm` exports), against paper-final on held-out
-draws, paired over draws with 95 % t intervals:
+For each sampler seed, the README's main job — `gw-tune --study final --trials 200` (search with
+its default `--workers auto`, then the confirmation race), in a fresh temporary journal — and
+then the race's pick, and for comparison the search's own rule-based pick (what `--no-confirm`
+exports), against paper-final on held-out draws, paired over draws with 95 % t intervals:
 
     python benchmarks/pick_holdout.py                   # seeds 0 1 2, 30 held-out draws
     python benchmarks/pick_holdout.py --seeds 0 --draws 10 --trials 50 --json
@@ -21,10 +21,10 @@ from pathlib import Path
 import optuna
 
 from reports import choose, validate
-from tuning import load_study, parse_study, run_race, run_study, trial_params
+from tuning import load_study, parse_study, resolve_workers, run_race, run_study, trial_params
 
 
-def one_seed(seed: int, trials: int, draws: int, study: str) -> dict:
+def one_seed(seed: int, trials: int, draws: int, study: str, workers: int) -> dict:
     base = load_study(study)
     data = base.to_dict()
     data["sampler"]["seed"] = seed
@@ -33,7 +33,7 @@ def one_seed(seed: int, trials: int, draws: int, study: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         storage = str(Path(tmp) / "bench.journal")
         t0 = time.perf_counter()
-        result = run_study(spec, storage_url=storage, trials=trials)
+        result = run_study(spec, storage_url=storage, trials=trials, workers=workers)
         t1 = time.perf_counter()
         race, pick = run_race(spec, result.study)
         t2 = time.perf_counter()
@@ -66,12 +66,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=int, default=200)
     parser.add_argument("--draws", type=int, default=30, help="held-out draws (default: 30)")
     parser.add_argument("--study", default="final")
+    parser.add_argument("--workers", default="auto",
+                        help="evaluators, as gw-tune's --workers (default: auto, its default)")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # not a line per trial
     rows = []
     for seed in args.seeds:
-        rows.append(one_seed(seed, args.trials, args.draws, args.study))
+        rows.append(one_seed(seed, args.trials, args.draws, args.study,
+                             resolve_workers(args.workers)))
         print(f"seed {seed} done", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(rows, indent=2, default=str))
