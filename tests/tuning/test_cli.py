@@ -40,6 +40,8 @@ def test_description_change_is_not_a_new_study(write_study, journal, cli):
 @pytest.mark.parametrize("args, code, message", [
     (["--study", "finl"], 2, "unknown study 'finl' (did you mean `final`?)"),
     (["--study", "smoke", "--trials", "0"], 2, "--trials and --workers must be >= 1"),
+    (["--study", "smoke", "--workers", "0"], 2, "--trials and --workers must be >= 1"),
+    (["--study", "smoke", "--workers", "many"], 2, "--workers 'many': give a count or `auto`"),
     (["--study", "smoke", "--trials", "x"], 2, "argument --trials: invalid int value: 'x'"),
     (["--study", "smoke", "--storage", "redis://localhost"], 2, "not a supported URL"),
     (["frobnicate"], 2, "invalid choice: 'frobnicate'"),
