@@ -9,6 +9,7 @@ A variant (docs/model.md §10) is the integer `KernelParams.variant`, read once 
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
@@ -81,7 +82,13 @@ def run_kernel(satisfaction: np.ndarray, start: tuple[int, int], p: Params,
                rng: np.random.Generator, iterations: int, variant: int = 0) -> Trace:
     """`run_reference`, compiled: the same arguments, the same `Trace`."""
     row, col = start
-    return _step_loop(satisfaction, row, col, KernelParams.of(p, variant), rng, iterations)
+    return _step_loop(satisfaction, row, col, _kernel_params(p, variant), rng, iterations)
+
+
+@functools.lru_cache(maxsize=64)
+def _kernel_params(p: Params, variant: int) -> KernelParams:
+    """`KernelParams.of`, remembered: a trial runs one parameter set 180 times."""
+    return KernelParams.of(p, variant)
 
 
 _warm = False

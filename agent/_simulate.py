@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
 import numpy as np
@@ -60,6 +61,21 @@ class Result:
         return {**{k: getattr(self, k) for k in METRICS}, "died": self.died}
 
 
+_THREAD = threading.local()
+
+
+def _generator(seed: int) -> np.random.Generator:
+    """`np.random.default_rng(seed)`'s stream on one Generator this thread reuses: numba unboxes
+    a Generator it has seen in ~13 µs and a new one in ~50 µs (NumPy builds the bit generator's
+    ctypes interface anew), about 5 ms of a trial's 180 runs. Valid until this thread's next call.
+    """
+    rng = getattr(_THREAD, "rng", None)
+    if rng is None:
+        rng = _THREAD.rng = np.random.Generator(np.random.PCG64())
+    rng.bit_generator.state = np.random.PCG64(seed).state
+    return rng
+
+
 def simulate(env: Environment, params: Params, *, seed: int, iterations: int | None = None,
              record: bool = False, reference: bool = False, variant: str = "full") -> Result:
     """Run one agent with its own generator seeded `seed`; T = `iterations` or params.iterations.
@@ -71,7 +87,7 @@ def simulate(env: Environment, params: Params, *, seed: int, iterations: int | N
     if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
         raise ConfigError(f"`iterations` must be an integer >= 1, got {T!r}")
     flags = variant_flags(variant)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed) if reference else _generator(seed)
     if not reference:
         warm_up()
     loop = run_reference if reference else run_kernel
