@@ -5,11 +5,13 @@ plus the trials this process has in flight. A finished trial goes to the storage
 (`create_new_trial` with the whole trial as its template: parameters, values, constraint and
 user attrs in one journal record or one database transaction), where asking and telling through
 the storage would cost a write per parameter and per attribute (on PostgreSQL about 70 ms a
-trial against 33 ms: benchmarks/trial_overhead.py).
+trial against 33 ms, measured with a free sampler).
 
 Trials are asked and told in a fixed order, whatever the evaluators' timing: trial n is asked
-once trial n − depth has been told (depth = evaluators + 1, so an evaluator never waits for the
-sampler), so the same seed and evaluator count give the same trials. Trials in flight are not in
+once trial n − depth has been told (depth = 2 × evaluators: each has one trial queued behind the
+one it runs, so it rarely waits for the sampler or for a slower evaluator's trial to be told
+first; measured 1–2 s faster on the main study than evaluators + 1), so the same seed and
+evaluator count give the same trials. Trials in flight are not in
 the storage: a killed run loses them and nothing else, and leaves nothing RUNNING behind. The
 exception is an enqueued trial (a baseline, a dead worker's retry): it is claimed in the storage
 as Optuna's ask claims it, so no other process runs it twice.
@@ -396,7 +398,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
           stop: Any, log: Callable[[str], None], on_evaluators: Callable[[list[str]], None],
           progress: Callable[[], None]) -> None:
     spec, study = state.spec, state.study
-    depth = 1 if workers == 1 else workers + 1
+    depth = 1 if workers == 1 else 2 * workers
     with _evaluators(spec, workers) as pool:
         on_evaluators(pool.ids())
         streak, job = 0, 0
