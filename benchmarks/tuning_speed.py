@@ -1,6 +1,6 @@
 """The README's main command timed against the floor measured in the same run (issue targets 1, 2).
 
-    python benchmarks/tuning_speed.py [--repeat 3] [--trials 200] [--pg URL] [--json]
+    python benchmarks/tuning_speed.py [--repeat 5] [--trials 200] [--pg URL] [--json]
 
 Each repeat, in a fresh directory, runs `gw-tune --study final --trials 200 --no-confirm` (the
 search: the confirmation race is budgeted on its own) as a shell would, start-up included:
@@ -112,7 +112,7 @@ def summary(values: list[float]) -> dict[str, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--trials", type=int, default=200)
     parser.add_argument("--pg", help="a PostgreSQL URL (a throw-away study is made and deleted)")
     parser.add_argument("--json", action="store_true")
