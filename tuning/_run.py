@@ -97,15 +97,15 @@ def check_run(spec: StudySpec, trials: int, workers: int) -> None:
         _require_torch(f"{spec.path}: ")
 
 
-def session_seeds(spec: StudySpec, existing: int, workers: int, session: int = 0) -> list[int]:
-    """One sampler seed per worker, from the study seed, the trials so far, this session's place
-    among the storage's sessions (`session_rank`) and the worker's index.
+def session_seed(spec: StudySpec, existing: int, session: int = 0) -> int:
+    """The session's sampler seed, from the study seed, the trials so far and this session's
+    place among the storage's sessions (`session_rank`).
 
     A resumed study thus never replays the random start-up suggestions of its first session, and
     two sessions started at the same moment (two hosts) draw different seeds.
     """
-    return [int(np.random.SeedSequence([spec.sampler.seed, i, existing, session])
-                .generate_state(1)[0]) for i in range(workers)]
+    return int(np.random.SeedSequence([spec.sampler.seed, 0, existing, session])
+               .generate_state(1)[0])
 
 
 def session_rank(attrs: dict[str, Any], key: str) -> int:
@@ -200,7 +200,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     session = provenance(trials=trials, worker_count=workers, worker_seeds=[],
                          **{schema.SESSION_WORKERS: [worker_id()]})
     schema.write_session(study, session_key, session)
-    seed = session_seeds(spec, existing, 1, session_rank(study.user_attrs, session_key))[0]
+    seed = session_seed(spec, existing, session_rank(study.user_attrs, session_key))
     session["worker_seeds"] = [seed]  # one sampler per session, in this process
     schema.write_session(study, session_key, session)
 

@@ -121,7 +121,7 @@ def failure_attrs(reason: str, wall: float, worker: str) -> dict[str, Any]:
 def record_dead_worker(study: optuna.Study, trial: FrozenTrial, reason: str) -> None:
     """The failure reason of a RUNNING trial whose worker died (Optuna has no public API for
     writing to another process's running trial)."""
-    study._storage.set_trial_user_attr(trial._trial_id, ATTR_FAIL, reason)  # noqa: SLF001
+    write_trial_attrs(study._storage, trial._trial_id, {ATTR_FAIL: reason})  # noqa: SLF001
 
 
 def trial_params(trial: FrozenTrial) -> Params:
@@ -176,7 +176,7 @@ def retry_of(trial: FrozenTrial) -> int | None:
 def record_oat_tag(study: optuna.Study, trial: FrozenTrial, tag: dict[str, Any]) -> None:
     """Tag a RUNNING trial with the one-at-a-time step that proposed it, before its params are
     stored (other workers then see its point as taken)."""
-    study._storage.set_trial_user_attr(trial._trial_id, ATTR_OAT, tag)  # noqa: SLF001
+    write_trial_attrs(study._storage, trial._trial_id, {ATTR_OAT: tag})  # noqa: SLF001
 
 
 def oat_tag(trial: FrozenTrial) -> dict[str, Any] | None:

@@ -20,6 +20,7 @@ as Optuna's ask claims it, so no other process runs it twice.
 from __future__ import annotations
 
 import collections
+import contextlib
 import copy
 import dataclasses
 import math
@@ -94,7 +95,6 @@ class Evaluators:
 
     def __init__(self, spec: StudySpec, count: int) -> None:
         ctx = multiprocessing.get_context("fork")
-        self.spec = spec
         self.procs: list[Any] = []
         self.conns: list[Connection] = []
         self.pending: list[list[int]] = []
@@ -201,8 +201,6 @@ class Search:
     def __init__(self, spec: StudySpec, study: optuna.Study,
                  sampler: optuna.samplers.BaseSampler, session: str = "") -> None:
         self.spec, self.study, self.session = spec, study, session
-        self.others_open = False
-        """Another session of this study has not ended: it may be storing trials too."""
         self.storage: BaseStorage = study._storage  # noqa: SLF001 — one write per trial
         self.shadow = optuna.create_study(directions=study.directions, sampler=sampler)
         self.known: set[int] = set()
@@ -238,8 +236,16 @@ class Search:
         self.complete = sum(t.state == TrialState.COMPLETE for t in trials)
         self.waiting = sum(t.state == TrialState.WAITING for t in trials)
         self.others_pace = max(self.others_pace, others)
-        self.others_open = bool(schema.open_sessions(self.study.user_attrs, self.session))
         self.synced_at = time.monotonic()
+        self._others_open: bool | None = None  # read again when asked (`others_open`)
+
+    def others_open(self) -> bool:
+        """Another session of this study has not ended: it may be storing trials too. Read from
+        the study's attrs at most once per sync, and only near the count (they hold the races'
+        runs too: not something to fetch every second)."""
+        if self._others_open is None:
+            self._others_open = bool(schema.open_sessions(self.study.user_attrs, self.session))
+        return self._others_open
 
     def ask(self, job: int) -> _Ticket:
         """The next trial: an enqueued one claimed from the storage if there is one, else the
@@ -283,7 +289,7 @@ class Search:
             attrs = schema.failure_attrs(outcome.error, outcome.wall, outcome.worker)
         stored = copy.copy(frozen)
         stored.user_attrs = {**frozen.user_attrs, **attrs}
-        near = self.others_open and self.complete + behind + 1 + self.margin() >= target
+        near = self.complete + behind + 1 + self.margin() >= target and self.others_open()
         if ticket.claimed is not None:
             self._finish_claimed(ticket.claimed, stored, target if near else None)
         elif stored.state != TrialState.COMPLETE or not near:
@@ -449,16 +455,5 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             state.overhead, state.sampling, busy = 0.0, 0.0, time.perf_counter()
 
 
-@dataclasses.dataclass
-class _Pool:
-    inner: Evaluators | _InProcess
-
-    def __enter__(self) -> Evaluators | _InProcess:
-        return self.inner
-
-    def __exit__(self, *exc: object) -> None:
-        self.inner.close()
-
-
-def _evaluators(spec: StudySpec, workers: int) -> _Pool:
-    return _Pool(_InProcess(spec) if workers == 1 else Evaluators(spec, workers))
+def _evaluators(spec: StudySpec, workers: int) -> contextlib.closing[Evaluators | _InProcess]:
+    return contextlib.closing(_InProcess(spec) if workers == 1 else Evaluators(spec, workers))

@@ -18,7 +18,12 @@ from gw_tune.cli import main
 from reports._benchmark import KEYS, load_benchmark
 from reports._validate import validate
 from tests.conftest import one_line_error
-from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
+from tests.reports.test_browser import (  # noqa: F401 — fixtures
+    browser,
+    chromium,
+    page_images,
+    png_pixels_vary,
+)
 from tuning import load, load_study, open_storage, stored_spec, trial_params
 from tuning._schema import benchmark_key as attr_key
 from tuning._spec import shipped_studies
@@ -145,8 +150,7 @@ def test_format_prints_the_table(ran, cli):
 
 def test_benchmark_page_renders_in_chromium(ran, browser):  # noqa: F811
     browser.get((ran.out / "index.html").resolve().as_uri())
-    images = browser.execute_script(
-        "return [...document.images].map(i => [i.getAttribute('src'), i.complete, i.naturalWidth])")
+    images = page_images(browser)
     assert {src for src, _, _ in images} == {"budget.png", "gap.png"}
     assert all(complete and width > 0 for _, complete, width in images), images
     head = browser.execute_script(

@@ -55,6 +55,13 @@ def browser(chromium, tmp_path):
     driver.quit()
 
 
+def page_images(browser) -> list[tuple[str, bool, int]]:
+    """(src, loaded, natural width) of every image on the open page."""
+    script = ("return [...document.images]"
+              ".map(i => [i.getAttribute('src'), i.complete, i.naturalWidth])")
+    return [tuple(image) for image in browser.execute_script(script)]
+
+
 def png_pixels_vary(png: bytes) -> bool:
     """True when the screenshot has more than a handful of distinct byte values (not blank)."""
     width, height = struct.unpack(">II", png[16:24])
@@ -72,8 +79,7 @@ def png_pixels_vary(png: bytes) -> bool:
 def test_report_renders_in_chromium(made, browser, tmp_path):
     report = Path(os.environ.get("GW_TUNE_REPORT", made.report))
     browser.get((report / "index.html").resolve().as_uri())
-    images = browser.execute_script(
-        "return [...document.images].map(i => [i.getAttribute('src'), i.complete, i.naturalWidth])")
+    images = page_images(browser)
     assert len(images) >= 5
     broken = [src for src, complete, width in images if not (complete and width > 0)]
     assert not broken, f"images that did not load: {broken}"
@@ -99,8 +105,7 @@ def test_ablation_page_renders_in_chromium(browser, cli, tmp_path):
                      "--iterations", 60, "--draws", 3, "--out", out, "-q")
     assert code == 0
     browser.get((out / "index.html").resolve().as_uri())
-    images = browser.execute_script(
-        "return [...document.images].map(i => [i.getAttribute('src'), i.complete, i.naturalWidth])")
+    images = page_images(browser)
     assert [(src, complete, width > 0) for src, complete, width in images] == [
         ("differences.png", True, True)]
     tables = browser.execute_script("return [...document.querySelectorAll('table')].map(t => t.id)")

@@ -15,7 +15,12 @@ import yaml
 
 from reports._validate import validate
 from tests.conftest import missing, one_line_error
-from tests.reports.test_browser import browser, chromium, png_pixels_vary  # noqa: F401 — fixtures
+from tests.reports.test_browser import (  # noqa: F401 — fixtures
+    browser,
+    chromium,
+    page_images,
+    png_pixels_vary,
+)
 from tests.tuning.conftest import PG_URL, TINY, _connect
 from tuning import load, open_storage, stored_pick, stored_spec, trial_params
 
@@ -95,8 +100,7 @@ def test_compare_writes_csv_png_and_a_page_that_renders(two, cli, browser):  # n
     history = pd.read_csv(out_dir / "history.csv")
     assert set(history["study"]) == {two["oat"], two["tpe"]} and history["complete"].max() == 12
     browser.get((out_dir / "index.html").resolve().as_uri())
-    images = browser.execute_script(
-        "return [...document.images].map(i => [i.getAttribute('src'), i.complete, i.naturalWidth])")
+    images = page_images(browser)
     assert {src for src, _, _ in images} == {"history.png", "held_out.png"}
     assert all(complete and width > 0 for _, complete, width in images), images
     head = browser.execute_script(
