@@ -11,7 +11,10 @@ search: the confirmation race is budgeted on its own) as a shell would, start-up
   PostgreSQL study, warm;
 - the floor: the warm run's parameter sets evaluated again, one after another in one process,
   divided by the usable cores, plus the warm run's environment preparation — what the search
-  would cost with a free sampler and storage and perfect parallelism.
+  would cost with a free sampler and storage and perfect parallelism (the issue's floor);
+- `parallel-floor`: the same sets evaluated by one forked process per usable core at once, plus
+  the preparation — the machine's own parallel throughput (two simulations running at once are
+  each slower than one alone on a machine whose two cores share caches or a physical core).
 Figures: min / median / max over the repeats of wall seconds, wall ÷ floor, and the sampler +
 storage overhead per trial each run stored in its session record.
 """
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import re
 import statistics
@@ -54,8 +58,9 @@ def session_overhead(storage: str, name: str = "final") -> float:
     return float(sessions[-1].get("overhead_ms_per_trial", float("nan")))
 
 
-def floor(storage: str, prepare_s: float) -> float:
-    """Seconds to evaluate the stored trials' sets one after another, ÷ cores, + preparation."""
+def floor(storage: str, prepare_s: float) -> tuple[float, float]:
+    """Seconds to evaluate the stored trials' sets one after another, ÷ cores, + preparation;
+    and to evaluate them in one process per core at once, + preparation."""
     import optuna
 
     from agent import usable_cores
@@ -68,10 +73,24 @@ def floor(storage: str, prepare_s: float) -> float:
 
     prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))
     warm_up()
+    sets = [trial_params(t) for t in trials]
     start = time.perf_counter()
-    for t in trials:
-        evaluate(spec, trial_params(t))
-    return (time.perf_counter() - start) / usable_cores() + prepare_s
+    for params in sets:
+        evaluate(spec, params)
+    sequential = (time.perf_counter() - start) / usable_cores() + prepare_s
+    cores = usable_cores()
+    with multiprocessing.get_context("fork").Pool(cores) as pool:  # copies the environments
+        start = time.perf_counter()
+        pool.starmap(_evaluate, [(spec, p) for p in sets], chunksize=8)
+        parallel = time.perf_counter() - start + prepare_s
+    return sequential, parallel
+
+
+def _evaluate(spec: object, params: object) -> None:
+    """`tuning.evaluate` with nothing sent back (the pool's parent only waits)."""
+    from tuning import evaluate
+
+    evaluate(spec, params)  # type: ignore[arg-type]
 
 
 def repeat_once(trials: int, pg: str | None) -> dict[str, dict[str, float]]:
@@ -87,7 +106,8 @@ def repeat_once(trials: int, pg: str | None) -> dict[str, dict[str, float]]:
             out[label] = run([*base, *extra, "--storage", storage], root, env)
             out[label]["overhead_ms"] = session_overhead(storage)
             if label == "warm":
-                out["floor"] = {"wall_s": floor(storage, out[label]["prepare_s"])}
+                sequential, parallel = floor(storage, out[label]["prepare_s"])
+                out["floor"], out["parallel-floor"] = {"wall_s": sequential}, {"wall_s": parallel}
         if pg:
             name = f"final-bench-{uuid.uuid4().hex[:8]}"
             study = root / "final-pg.yaml"
@@ -103,6 +123,7 @@ def repeat_once(trials: int, pg: str | None) -> dict[str, dict[str, float]]:
                 optuna.delete_study(study_name=name, storage=pg)
         for row in out.values():
             row["ratio_to_floor"] = row["wall_s"] / out["floor"]["wall_s"]
+            row["ratio_to_parallel_floor"] = row["wall_s"] / out["parallel-floor"]["wall_s"]
         return out
 
 

@@ -24,6 +24,7 @@ from tuning._provenance import provenance
 from tuning._search import search
 from tuning._spec import ConfigError, SamplerSpec, StudySpec
 from tuning._storage import describe, open_storage, reap_dead_trials, worker_id
+from tuning._tpe import TPESampler
 
 
 class StudyMismatch(ConfigError):
@@ -63,7 +64,7 @@ def build_sampler(spec: SamplerSpec, seed: int,
         return oat_sampler(study)  # seeded by the study, so a resumed study draws the same
     try:
         if spec.name == "tpe":
-            return optuna.samplers.TPESampler(**{"multivariate": True, **options}, seed=seed)
+            return TPESampler(**{"multivariate": True, **options}, seed=seed)
         if spec.name == "nsga2":
             return optuna.samplers.NSGAIISampler(**options, seed=seed)
         if spec.name == "random":

@@ -10,12 +10,13 @@ from pathlib import Path
 
 import optuna
 import sqlalchemy.exc
-from optuna.storages import JournalStorage, RDBStorage, RetryHeartbeatStaleTrialCallback
+from optuna.storages import JournalStorage, RetryHeartbeatStaleTrialCallback
 from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
 from tuning import _schema as schema
 from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
+from tuning._rdb import BulkRDBStorage
 from tuning._spec import ConfigError
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
@@ -102,13 +103,13 @@ class FlockLock(BaseJournalFileLock):
             self._fd = None
 
 
-def _rdb(url: str) -> RDBStorage:
+def _rdb(url: str) -> BulkRDBStorage:
     """RDBStorage with heartbeats; retries the first-time schema creation that races between
     hosts."""
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):
         try:
-            return RDBStorage(url, engine_kwargs=kwargs, heartbeat_interval=HEARTBEAT_INTERVAL,
+            return BulkRDBStorage(url, engine_kwargs=kwargs, heartbeat_interval=HEARTBEAT_INTERVAL,
                               grace_period=GRACE_PERIOD,
                               heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
                                   max_retry=MAX_RETRIES))

@@ -1,0 +1,174 @@
+"""The two speed-ups that stand in for Optuna parts: they must behave exactly like those parts.
+
+`tuning._tpe.TPESampler` must sample what `optuna.samplers.TPESampler` samples, and
+`tuning._rdb.BulkRDBStorage` must store what `optuna.storages.RDBStorage` stores. Both override
+private methods of Optuna 5; these tests are what tells a new Optuna release broke them.
+"""
+
+from __future__ import annotations
+
+import datetime
+import math
+import uuid
+
+import numpy as np
+import optuna
+import pytest
+from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution
+from optuna.storages import RDBStorage
+from optuna.study import StudyDirection
+from optuna.trial import FrozenTrial, TrialState
+
+from tuning._rdb import BulkRDBStorage
+from tuning._tpe import TPESampler
+
+
+def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) -> list[dict]:
+    """n trials of a study with every kind of parameter, a constraint, failures and trials left
+    running (the constant liar sees them); returns the sampled parameters."""
+    study = optuna.create_study(directions=directions, sampler=sampler)
+    noise = np.random.default_rng(7)
+    sampled, running = [], []
+    for i in range(n):
+        trial = study.ask()
+        params = {"x": trial.suggest_float("x", -3, 3),
+                  "lr": trial.suggest_float("lr", 1e-3, 1.0, log=True),
+                  "k": trial.suggest_int("k", 1, 9, step=2),
+                  "q": trial.suggest_float("q", 0, 1, step=0.1),
+                  "c": trial.suggest_categorical("c", ["a", "b", "c"])}
+        sampled.append(params)
+        if i % 11 == 5:
+            running.append(trial)  # told later: RUNNING while others are sampled
+            continue
+        if i % 13 == 7:
+            study.tell(trial, state=TrialState.FAIL)
+            continue
+        trial.set_constraint("limit", float(noise.normal() - 0.8))
+        y = params["x"] ** 2 + math.log(params["lr"]) + params["k"] + (params["c"] == "b")
+        values = [y + noise.normal(), -y + params["q"] + noise.normal()][:len(directions)]
+        study.tell(trial, values)
+        if len(running) > 2:
+            study.tell(running.pop(0), state=TrialState.FAIL)
+    return sampled
+
+
+@pytest.mark.parametrize("directions", [["maximize", "minimize"], ["minimize"]])
+def test_the_cached_tpe_samples_exactly_what_optunas_tpe_samples(directions):
+    ours = _drive(TPESampler(multivariate=True, seed=3, n_startup_trials=5), directions, 120)
+    optunas = _drive(optuna.samplers.TPESampler(multivariate=True, seed=3, n_startup_trials=5),
+                     directions, 120)
+    assert ours == optunas
+
+
+def test_the_cached_tpe_follows_a_search_space_that_changes():
+    def run(sampler):
+        study = optuna.create_study(sampler=sampler)
+        out = []
+        for i in range(40):
+            trial = study.ask()
+            x = trial.suggest_float("x", 0, 1)
+            y = trial.suggest_float("y", 0, 1) if i >= 20 else 0.0  # a parameter from trial 20 on
+            out.append((x, y))
+            study.tell(trial, (x - 0.3) ** 2 + y)
+        return out
+
+    assert run(TPESampler(multivariate=True, seed=1, n_startup_trials=4)) == \
+        run(optuna.samplers.TPESampler(multivariate=True, seed=1, n_startup_trials=4))
+
+
+# ----------------------------------------------------------------------------- bulk RDB storage
+
+def _template(state: TrialState, values: list[float] | None, **extra) -> FrozenTrial:
+    start = datetime.datetime(2026, 12, 13, 10, 0, 0, 123456)
+    return FrozenTrial(
+        number=0, state=state, value=None, values=values, datetime_start=start,
+        datetime_complete=start + datetime.timedelta(seconds=2) if state.is_finished() else None,
+        params={"x": 0.25, "k": 3, "c": "b"},
+        distributions={"x": FloatDistribution(0, 1), "k": IntDistribution(1, 9, step=2),
+                       "c": CategoricalDistribution(["a", "b"])},
+        user_attrs={"result": {"runs": {"MH": [1.5, 2.5]}, "worker": "w"}, "tag": None},
+        system_attrs={"constraints:limit": -0.5}, intermediate_values=extra.get("steps", {}),
+        trial_id=0)
+
+
+TEMPLATES = [
+    _template(TrialState.COMPLETE, [9.5, 1.75]),
+    _template(TrialState.COMPLETE, [math.inf, -math.inf]),
+    _template(TrialState.FAIL, None),
+    _template(TrialState.RUNNING, None),
+    _template(TrialState.PRUNED, None, steps={1: 0.5, 2: math.nan, 3: math.inf}),
+]
+
+
+def _comparable(trial: FrozenTrial) -> tuple:
+    return (trial.number, trial.state, trial.values, trial.params, trial.distributions,
+            trial.user_attrs, trial.system_attrs, trial.intermediate_values.keys(),
+            [v if not math.isnan(v) else "nan" for v in trial.intermediate_values.values()],
+            trial.datetime_start, trial.datetime_complete)
+
+
+@pytest.fixture(params=["postgresql", "sqlite"])
+def rdb_url(request, tmp_path):
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'bulk.db'}"
+    return request.getfixturevalue("pg_url")
+
+
+def _study(storage: RDBStorage) -> int:
+    return storage.create_new_study([StudyDirection.MAXIMIZE, StudyDirection.MINIMIZE],
+                                    f"bulk-{uuid.uuid4().hex[:8]}")
+
+
+def test_bulk_storage_stores_what_optunas_storage_stores(rdb_url):
+    bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
+    study_bulk, study_plain = _study(bulk), _study(plain)
+    try:
+        for template in TEMPLATES:
+            returned = bulk._create_new_trial(study_bulk, template_trial=template)
+            ours = bulk.get_trial(returned._trial_id)
+            optunas = plain.get_trial(plain.create_new_trial(study_plain, template_trial=template))
+            assert _comparable(ours) == _comparable(optunas)
+            assert _comparable(returned) == _comparable(ours)
+            assert returned.user_attrs is not template.user_attrs  # a copy, as Optuna's
+    finally:
+        bulk.delete_study(study_bulk)
+        plain.delete_study(study_plain)
+
+
+def test_bulk_storage_numbers_trials_like_optuna_when_both_write_one_study(rdb_url):
+    bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
+    study = _study(bulk)
+    try:
+        for i in range(6):
+            writer = bulk if i % 2 else plain
+            writer.create_new_trial(study, template_trial=TEMPLATES[0])
+            if i == 3:
+                plain.create_new_trial(study)  # a plain RUNNING trial between them
+        assert [t.number for t in bulk.get_all_trials(study)] == list(range(7))
+    finally:
+        bulk.delete_study(study)
+
+
+def test_bulk_storage_refuses_an_incompatible_distribution_like_optuna(rdb_url):
+    bulk = BulkRDBStorage(rdb_url)
+    study = _study(bulk)
+    try:
+        bulk.create_new_trial(study, template_trial=TEMPLATES[0])
+        other = BulkRDBStorage(rdb_url)  # a second process: it has checked nothing yet
+        clash = TEMPLATES[0]
+        clash = FrozenTrial(**{**_fields(clash), "params": {**clash.params, "c": 1.0},
+                               "distributions": {**clash.distributions,
+                                                 "c": FloatDistribution(0, 2)}})
+        with pytest.raises(ValueError, match="Cannot set different distribution kind"):
+            other.create_new_trial(study, template_trial=clash)
+        assert len(bulk.get_all_trials(study)) == 1  # nothing half-written
+    finally:
+        bulk.delete_study(study)
+
+
+def _fields(t: FrozenTrial) -> dict:
+    return {"number": t.number, "state": t.state, "value": None, "values": t.values,
+            "datetime_start": t.datetime_start, "datetime_complete": t.datetime_complete,
+            "params": t.params, "distributions": t.distributions, "user_attrs": t.user_attrs,
+            "system_attrs": t.system_attrs, "intermediate_values": t.intermediate_values,
+            "trial_id": t._trial_id}
