@@ -2,11 +2,12 @@
 
     python benchmarks/hosts.py --pg URL [--trials 200] [--json]
 
-Both commands are started at once, as two hosts would be, on a throw-away copy of the final
-study (deleted afterwards): `gw-tune --study COPY --trials N --workers 2 --no-confirm --storage
-URL`. Printed: each command's exit code and wall time, the COMPLETE trials the study holds
-(exactly N is the target), its other trials (surplus ones, stored FAIL, come from the two
-finishing at once), and each session's sampler + storage overhead per trial.
+Both commands are started at once, as two hosts would be, with a warm environment cache (as
+after a host's first run), on a throw-away copy of the final study (deleted afterwards):
+`gw-tune --study COPY --trials N --workers 2 --no-confirm --storage URL`. Printed: each
+command's exit code and wall time, the COMPLETE trials the study holds (exactly N is the
+target), its other trials (surplus ones, stored FAIL, come from the two finishing at once), and
+each session's sampler + storage overhead per trial.
 A second round does the same with the near-free objective (`iterations: 2`, 5 × N trials).
 """
 
@@ -27,6 +28,16 @@ from pathlib import Path
 import optuna
 
 REPO = Path(__file__).resolve().parents[1]
+
+
+def warm_cache(directory: str) -> None:
+    """Fill an environment cache for the final study, as a host has after its first run."""
+    os.environ["GW_TUNE_ENV_CACHE"] = directory
+    from agent import prepare_environments
+    from tuning import load_study
+
+    suite = load_study("final").suite
+    prepare_environments(suite.envs, seed=suite.seed, draws=range(suite.draws))
 
 
 def two_hosts(pg: str, trials: int, iterations: int | None) -> dict[str, object]:
@@ -66,7 +77,9 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=200)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    rounds = [two_hosts(args.pg, args.trials, None), two_hosts(args.pg, 5 * args.trials, 2)]
+    with tempfile.TemporaryDirectory() as cache:
+        warm_cache(cache)  # the hosts read it (GW_TUNE_ENV_CACHE, inherited)
+        rounds = [two_hosts(args.pg, args.trials, None), two_hosts(args.pg, 5 * args.trials, 2)]
     if args.json:
         print(json.dumps(rounds, indent=2))
         return

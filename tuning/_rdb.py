@@ -4,10 +4,11 @@
 for every parameter a lookup of the study's earlier distribution and an insert, for every attr
 a lookup and an upsert — about 50 statements for a trial of the final study, ~35 ms on a local
 PostgreSQL. The search stores every trial that way, so this subclass writes the same rows into
-Optuna's own tables in one transaction of six statements: the study-row lock Optuna takes, the
-trial's number, the trial row and one multi-row insert per table. Each parameter's distribution
-is checked against the study's earlier one once per process (Optuna checks on every trial: a
-study's distributions do not change under it). Everything else is Optuna's.
+Optuna's own tables in one transaction of seven statements: the study-row lock Optuna takes,
+the trial's number, the trial row and one multi-row insert per table (values, parameters, user
+and system attrs), with the JSON encoded before the lock is taken. Each parameter's distribution
+is checked against the study's first record of it once per process (Optuna checks on every
+trial; a study's distributions do not change under it). Everything else is Optuna's.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ class BulkRDBStorage(RDBStorage):
         raise AssertionError("unreachable")
 
     def _insert(self, session: Any, study_id: int, template: FrozenTrial) -> FrozenTrial:
+        tables = _rows(template)  # encoded before the lock: other hosts wait only for the SQL
         # The lock Optuna takes: numbers are counted, so trials of a study are made one at a time.
         models.StudyModel.find_or_raise_by_id(study_id, session, for_update=True)
         self._check_distributions(session, study_id, template)
@@ -59,8 +61,9 @@ class BulkRDBStorage(RDBStorage):
                                 datetime_complete=template.datetime_complete)
         session.add(row)
         session.flush()
-        trial_id = row.trial_id
-        self._insert_rows(session, trial_id, template)
+        for model, rows in tables:
+            if rows:
+                session.execute(insert(model), [{**r, "trial_id": row.trial_id} for r in rows])
         # Optuna deep-copies the template; its top-level dicts are enough (a finished trial's
         # nested values, the per-run metrics, are never changed in place) and save ~4 ms.
         frozen = copy.copy(template)
@@ -68,38 +71,9 @@ class BulkRDBStorage(RDBStorage):
         frozen.user_attrs = dict(template.user_attrs)
         frozen.system_attrs = dict(template.system_attrs)
         frozen.intermediate_values = dict(template.intermediate_values)  # a plain attribute
-        frozen.number, frozen._trial_id = number, trial_id  # noqa: SLF001
+        frozen.number, frozen._trial_id = number, row.trial_id  # noqa: SLF001
         frozen.datetime_start = row.datetime_start
         return frozen
-
-    def _insert_rows(self, session: Any, trial_id: int, template: FrozenTrial) -> None:
-        values = template.values or []
-        tables: list[tuple[Any, list[dict[str, Any]]]] = [
-            (models.TrialValueModel, [
-                dict(zip(("value", "value_type"),
-                         models.TrialValueModel.value_to_stored_repr(v), strict=True),
-                     trial_id=trial_id, objective=i) for i, v in enumerate(values)]),
-            (models.TrialParamModel, [
-                {"trial_id": trial_id, "param_name": name,
-                 "param_value": template.distributions[name].to_internal_repr(value),
-                 "distribution_json": distributions.distribution_to_json(
-                     template.distributions[name])}
-                for name, value in template.params.items()]),
-            (models.TrialUserAttributeModel, [
-                {"trial_id": trial_id, "key": k, "value_json": json.dumps(v)}
-                for k, v in template.user_attrs.items()]),
-            (models.TrialSystemAttributeModel, [
-                {"trial_id": trial_id, "key": k, "value_json": json.dumps(v)}
-                for k, v in template.system_attrs.items()]),
-            (models.TrialIntermediateValueModel, [
-                dict(zip(("intermediate_value", "intermediate_value_type"),
-                         models.TrialIntermediateValueModel.intermediate_value_to_stored_repr(v),
-                         strict=True), trial_id=trial_id, step=step)
-                for step, v in template.intermediate_values.items()]),
-        ]
-        for model, rows in tables:
-            if rows:
-                session.execute(insert(model), rows)
 
     def _check_distributions(self, session: Any, study_id: int, template: FrozenTrial) -> None:
         """Optuna's compatibility check of each parameter with the study's first record of it,
@@ -117,3 +91,27 @@ class BulkRDBStorage(RDBStorage):
                 distributions.check_distribution_compatibility(
                     distributions.json_to_distribution(earlier), dist)
             self._checked[(study_id, name)] = as_json
+
+
+def _rows(template: FrozenTrial) -> list[tuple[Any, list[dict[str, Any]]]]:
+    """The rows of `template` Optuna's tables hold (without their trial id), table by table."""
+    values = template.values or []
+    dists = template.distributions
+    return [
+        (models.TrialValueModel, [
+            dict(zip(("value", "value_type"), models.TrialValueModel.value_to_stored_repr(v),
+                     strict=True), objective=i) for i, v in enumerate(values)]),
+        (models.TrialParamModel, [
+            {"param_name": name, "param_value": dists[name].to_internal_repr(value),
+             "distribution_json": distributions.distribution_to_json(dists[name])}
+            for name, value in template.params.items()]),
+        (models.TrialUserAttributeModel, [
+            {"key": k, "value_json": json.dumps(v)} for k, v in template.user_attrs.items()]),
+        (models.TrialSystemAttributeModel, [
+            {"key": k, "value_json": json.dumps(v)} for k, v in template.system_attrs.items()]),
+        (models.TrialIntermediateValueModel, [
+            dict(zip(("intermediate_value", "intermediate_value_type"),
+                     models.TrialIntermediateValueModel.intermediate_value_to_stored_repr(v),
+                     strict=True), step=step)
+            for step, v in template.intermediate_values.items()]),
+    ]

@@ -205,7 +205,10 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     session["worker_seeds"] = [seed]  # one sampler per session, in this process
     schema.write_session(study, session_key, session)
 
+    mine = {worker_id()}  # the processes whose trials this session stores
+
     def record_evaluators(ids: list[str]) -> None:
+        mine.update(ids)
         if ids:
             schema.write_session(study, session_key,
                                  {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
@@ -229,8 +232,8 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                                sampler_ms_per_trial=1000 * sum(samplings) / n)
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
-    return dataclasses.replace(_summary(study, done_before, start, trials), overheads=overheads,
-                               samplings=samplings)
+    return dataclasses.replace(_summary(study, done_before, mine, start, trials),
+                               overheads=overheads, samplings=samplings)
 
 
 @contextlib.contextmanager
@@ -307,9 +310,12 @@ def check_workers(workers: int) -> None:
                           f"on a shared PostgreSQL storage")
 
 
-def _summary(study: optuna.Study, done_before: set[int], start: float, target: int) -> RunSummary:
+def _summary(study: optuna.Study, done_before: set[int], mine: set[str], start: float,
+             target: int) -> RunSummary:
+    """The study's counts, and the trials this session completed (`mine`: its processes; other
+    hosts complete trials at the same time)."""
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    new = [t for t in done if t.number not in done_before]
+    new = [t for t in done if t.number not in done_before and schema.worker_of(t) in mine]
     return RunSummary(study=study, complete=len(done), failed=count(study, TrialState.FAIL),
                       new_complete=len(new), elapsed=time.perf_counter() - start,
                       objective_time=sum(schema.wall_time(t) or 0.0 for t in new), target=target)

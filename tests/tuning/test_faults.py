@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -533,10 +534,13 @@ def test_two_hosts_started_at_once_draw_different_seeds(write_study, tmp_path, p
     args = ["--study", spec.path, "--trials", 20, "--storage", pg_url, "-q"]
     first = finish(args[:3] + [1] + args[4:], tmp_path)  # create the study, one trial
     assert first[0] == 0, first[2]
-    procs = [gw_tune_subprocess(*args, cwd=tmp_path) for _ in range(2)]
+    procs = [gw_tune_subprocess(*args[:-1], cwd=tmp_path) for _ in range(2)]  # not quiet
+    news = []
     for p in procs:
         out, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
+        news += [int(n) for n in re.findall(r"(\d+) new complete trials", err)]
+    assert sum(news) == 19, news  # each counts its own trials, not the other host's
     seeds = [s["worker_seeds"][0] for s in sessions(pg_url, spec.name).values()]
     assert len(seeds) == 3 and len(set(seeds)) == 3
     trials = trials_of(pg_url, spec.name)
