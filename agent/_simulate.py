@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import threading
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -72,8 +75,15 @@ def _generator(seed: int) -> np.random.Generator:
     rng = getattr(_THREAD, "rng", None)
     if rng is None:
         rng = _THREAD.rng = np.random.Generator(np.random.PCG64())
-    rng.bit_generator.state = np.random.PCG64(seed).state
+    rng.bit_generator.state = _seeded_state(seed)
     return rng
+
+
+@functools.lru_cache(maxsize=1 << 14)
+def _seeded_state(seed: int) -> Mapping[str, Any]:
+    """PCG64(seed)'s initial state (9 µs to derive, 1 µs to set): every trial of a study runs
+    the same seeds (common random numbers). Read only: the state setter copies it."""
+    return np.random.PCG64(seed).state
 
 
 def simulate(env: Environment, params: Params, *, seed: int, iterations: int | None = None,
