@@ -4,11 +4,12 @@
 for every parameter a lookup of the study's earlier distribution and an insert, for every attr
 a lookup and an upsert — about 50 statements for a trial of the final study, ~35 ms on a local
 PostgreSQL. The search stores every trial that way, so this subclass writes the same rows into
-Optuna's own tables in one transaction of seven statements: the study-row lock Optuna takes,
-the trial's number, the trial row and one multi-row insert per table (values, parameters, user
-and system attrs), with the JSON encoded before the lock is taken. Each parameter's distribution
-is checked against the study's first record of it once per process (Optuna checks on every
-trial; a study's distributions do not change under it). Everything else is Optuna's.
+Optuna's own tables in one transaction of eight statements: the study-row lock Optuna takes,
+the trial row, its number (counted and set as Optuna does) and one multi-row insert per table
+(values, parameters, user and system attrs), with the JSON encoded before the lock is taken.
+Each parameter's distribution is checked against the study's first record of it once per
+process (Optuna checks on every trial; a study's distributions do not change under it).
+Everything else is Optuna's.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from optuna.storages import RDBStorage
 from optuna.storages._rdb import models
 from optuna.storages._rdb.storage import _create_scoped_session
 from optuna.trial import FrozenTrial
-from sqlalchemy import func, insert, select
+from sqlalchemy import insert, select
 
 
 class BulkRDBStorage(RDBStorage):
@@ -54,13 +55,15 @@ class BulkRDBStorage(RDBStorage):
         # The lock Optuna takes: numbers are counted, so trials of a study are made one at a time.
         models.StudyModel.find_or_raise_by_id(study_id, session, for_update=True)
         self._check_distributions(session, study_id, template)
-        number = session.scalar(select(func.count(models.TrialModel.trial_id))
-                                .where(models.TrialModel.study_id == study_id))
-        row = models.TrialModel(study_id=study_id, number=number, state=template.state,
+        row = models.TrialModel(study_id=study_id, number=None, state=template.state,
                                 datetime_start=template.datetime_start,
                                 datetime_complete=template.datetime_complete)
         session.add(row)
         session.flush()
+        # Counted after the insert, as Optuna does: SQLite ignores FOR UPDATE, but the insert
+        # holds its write lock, so a trial's number never repeats on any backend.
+        number = row.count_past_trials(session)
+        row.number = number
         for model, rows in tables:
             if rows:
                 session.execute(insert(model), [{**r, "trial_id": row.trial_id} for r in rows])

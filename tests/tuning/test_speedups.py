@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime
 import math
+import multiprocessing
 import uuid
 
 import numpy as np
@@ -172,3 +173,27 @@ def _fields(t: FrozenTrial) -> dict:
             "params": t.params, "distributions": t.distributions, "user_attrs": t.user_attrs,
             "system_attrs": t.system_attrs, "intermediate_values": t.intermediate_values,
             "trial_id": t._trial_id}
+
+
+def _write_trials(url: str, study: int, n: int) -> None:
+    storage = BulkRDBStorage(url)
+    for _ in range(n):
+        storage.create_new_trial(study, template_trial=TEMPLATES[0])
+
+
+def test_bulk_storage_numbers_stay_unique_when_processes_write_at_once(rdb_url):
+    bulk = BulkRDBStorage(rdb_url)
+    study = _study(bulk)
+    bulk.engine.dispose()  # no connection of this process crosses the fork
+    try:
+        context = multiprocessing.get_context("fork")
+        writers = [context.Process(target=_write_trials, args=(rdb_url, study, 15))
+                   for _ in range(3)]
+        for w in writers:
+            w.start()
+        for w in writers:
+            w.join(120)
+        assert [w.exitcode for w in writers] == [0, 0, 0]
+        assert sorted(t.number for t in bulk.get_all_trials(study)) == list(range(45))
+    finally:
+        bulk.delete_study(study)
