@@ -55,6 +55,7 @@ from tuning import (
     resolve_study_path,
     run_race,
     run_study,
+    signals_held,
     trial_params,
     write_benchmark_record,
 )
@@ -253,8 +254,10 @@ def _search_phase(bench: BenchmarkSpec, specs: list[StudySpec], url: str | None,
             _search(job)
     else:
         context = multiprocessing.get_context("fork")
-        with context.Pool(min(cores, len(jobs)), initializer=_search_worker,
-                          initargs=(os.getpid(),)) as pool:
+        with signals_held():
+            pool = context.Pool(min(cores, len(jobs)), initializer=_search_worker,
+                                initargs=(os.getpid(),))
+        with pool:
             for name in pool.imap_unordered(_search, jobs):
                 log(f"  {name}: {checkpoint} trials")
     log(f"  searches to {checkpoint} trials: {time.perf_counter() - start:.1f} s")

@@ -1,10 +1,15 @@
-"""Forked helper processes: which signals the parent alone handles, and dying with the parent."""
+"""Forked helper processes: which signals the parent alone handles, forking without losing
+them, and dying with the parent."""
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 """Ctrl-C, and what `kill`, `timeout` and systemd send: both stop a study the same way."""
@@ -20,3 +25,44 @@ def die_with_parent(parent: int) -> None:
         return
     if os.getppid() != parent:  # the parent died before the request took effect
         os._exit(1)
+
+
+_replaced: dict[signal.Signals, Any] | None = None  # the handlers `signals_held` stands in for
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM while processes are forked, then deliver them. One that arrives
+    during fork(2) is raised inside an at-fork handler (logging's lock release), where Python
+    prints it and drops it: the run went on as if never interrupted. (Blocking the signals would
+    not do: another thread may take one, and the main thread still runs its handler in the
+    at-fork hook.) Main thread only, where Python runs signal handlers."""
+    global _replaced
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    arrived: list[int] = []
+    previous: dict[signal.Signals, Any] = {
+        sig: signal.signal(sig, lambda signum, _frame: arrived.append(signum))
+        for sig in STOP_SIGNALS}
+    _replaced = previous
+    try:
+        yield
+    finally:
+        _restore(previous)
+        _replaced = None
+        for sig in dict.fromkeys(arrived):
+            signal.raise_signal(sig)  # to the handler it was meant for
+
+
+def _restore(handlers: dict[signal.Signals, Any]) -> None:
+    for sig, handler in handlers.items():
+        signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+
+
+def _restore_in_child() -> None:
+    if _replaced is not None:  # forked inside `signals_held`: the child gets the real handlers
+        _restore(_replaced)
+
+
+os.register_at_fork(after_in_child=_restore_in_child)

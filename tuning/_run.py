@@ -19,7 +19,7 @@ from optuna.trial import TrialState
 from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
 from tuning import _schema as schema
 from tuning._oat import oat_sampler, start_values
-from tuning._processes import STOP_SIGNALS
+from tuning._processes import STOP_SIGNALS, signals_held
 from tuning._provenance import provenance
 from tuning._search import search
 from tuning._spec import ConfigError, SamplerSpec, StudySpec
@@ -282,7 +282,8 @@ def _compile_aside() -> Any:
         return None
     process = multiprocessing.get_context("fork").Process(target=warm_up, daemon=True,
                                                           name="gw-tune-compile")
-    process.start()
+    with signals_held():
+        process.start()
     return process
 
 

@@ -40,7 +40,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _schema as schema
 from tuning._objective import constraint_value, evaluate, suggest
-from tuning._processes import STOP_SIGNALS, die_with_parent
+from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning._spec import StudySpec
 from tuning._storage import MAX_RETRIES, worker_id
 
@@ -103,7 +103,8 @@ class Evaluators:
             mine, theirs = ctx.Pipe()
             proc = ctx.Process(target=_evaluator_main, args=(spec, theirs, os.getpid()),
                                name=f"gw-tune-evaluator-{i}", daemon=True)
-            proc.start()
+            with signals_held():
+                proc.start()
             theirs.close()
             self.procs.append(proc)
             self.conns.append(mine)

@@ -5,6 +5,7 @@ what" table says: resumable, nothing lost, one `Error:` line and the right exit 
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import re
 import shutil
@@ -24,7 +25,8 @@ import yaml
 from optuna.trial import TrialState
 
 from tests.conftest import one_line_error
-from tuning import load_study
+from tuning import load_study, signals_held
+from tuning._processes import STOP_SIGNALS
 
 from .conftest import TINY, gw_tune_subprocess
 from .test_workers import kill_mid_search, trials_of
@@ -108,7 +110,10 @@ def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, r
            else str(tmp_path / "s.journal"))
     args = ["--study", spec.path, "--trials", 8, "--storage", url, "-q"]
 
-    proc = gw_tune_subprocess(*args, cwd=tmp_path)
+    # An empty environment cache of its own: the other parameter's run has filled the shared one,
+    # and from a warm cache the 8 short trials can end before the signal arrives.
+    cold = {**os.environ, "GW_TUNE_ENV_CACHE": str(tmp_path / "envs")}
+    proc = gw_tune_subprocess(*args, cwd=tmp_path, env=cold)
     wait_for(lambda: sessions(url, spec.name), proc, what="the session record")
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
@@ -303,6 +308,37 @@ def test_sigterm_to_the_parent_stops_like_ctrl_c(write_study, tmp_path):
     assert len(pids) == 2 and all(pid_gone(p) for p in pids)
     states = Counter(t.state for t in trials_of(url, spec.name))
     assert states[TrialState.RUNNING] == 0 and states[TrialState.FAIL] == 0
+
+
+def _handler_names() -> list[str]:
+    return [getattr(signal.getsignal(s), "__qualname__", str(signal.getsignal(s)))
+            for s in STOP_SIGNALS]
+
+
+def _report_handlers(queue) -> None:
+    queue.put(_handler_names())
+
+
+def test_a_stop_signal_during_a_fork_is_held_then_delivered_not_lost():
+    """Python drops a KeyboardInterrupt raised in an at-fork handler; gw-tune holds the stop
+    signals while it forks (a Ctrl-C right after the session record used to be ignored)."""
+    handled = []
+    previous = signal.signal(signal.SIGTERM, lambda *_: handled.append("SIGTERM"))
+    try:
+        context = multiprocessing.get_context("fork")
+        queue = context.SimpleQueue()
+        before = _handler_names()
+        with signals_held():
+            os.kill(os.getpid(), signal.SIGTERM)
+            child = context.Process(target=_report_handlers, args=(queue,))
+            child.start()
+            assert handled == []
+        child.join(30)
+        assert handled == ["SIGTERM"]
+        assert _handler_names() == before
+        assert queue.get() == before  # the child has the real handlers: Ctrl-C and `kill` work
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 @pytest.mark.slow
