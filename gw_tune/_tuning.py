@@ -43,7 +43,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     log(args, f"{result.new_complete} new complete trials in {result.elapsed:.1f} s "
         f"(objective {result.objective_time:.1f} s of worker time; "
         f"sampler, storage and start-up ~{max(overhead, 0):.1f} s of wall time)")
-    print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed; "
+    surplus = f", {result.surplus} surplus (not needed)" if result.surplus else ""
+    print(f"study `{spec.name}`: {result.complete} complete, {result.failed} failed{surplus}; "
           f"stored in {describe(args.storage)}")
     if result.complete < result.target:
         raise RuntimeError(f"the study stopped at {result.complete} of {result.target} complete "

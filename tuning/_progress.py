@@ -10,6 +10,7 @@ import optuna
 from optuna.trial import TrialState
 
 from tuning._inspect import metric_names
+from tuning._schema import is_surplus
 
 
 class Progress:
@@ -34,10 +35,12 @@ class Progress:
     def line(self, study: optuna.Study, elapsed: float, before: int) -> str:
         trials = study.get_trials(deepcopy=False)
         done = sum(t.state == TrialState.COMPLETE for t in trials)
-        failed = sum(t.state == TrialState.FAIL for t in trials)
+        surplus = sum(map(is_surplus, trials))
+        failed = sum(t.state == TrialState.FAIL for t in trials) - surplus
         rate = (done - before) / elapsed if elapsed > 0 else 0.0
         eta = (self.total - done) / rate if rate > 0 and done < self.total else 0.0
-        parts = [f"{done}/{self.total} complete", f"{failed} failed", f"{rate:.1f} trials/s",
+        parts = [f"{done}/{self.total} complete", f"{failed} failed",
+                 *([f"{surplus} surplus"] if surplus else []), f"{rate:.1f} trials/s",
                  f"ETA {eta:.0f} s"]
         return f"[{study.study_name}] " + " · ".join(parts) + " · " + best_feasible(study)
 

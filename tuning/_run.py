@@ -36,12 +36,16 @@ class RunSummary:
     study: optuna.Study
     complete: int
     failed: int
+    """FAIL trials other than surplus ones."""
     new_complete: int
     elapsed: float
     objective_time: float
     """Sum of the objective's wall time over the trials completed in this run (all workers)."""
     target: int = 0
     """The COMPLETE trials the run aimed at (`trial_target`)."""
+    surplus: int = 0
+    """Trials that ran fine but finished after other hosts had completed the count (stored
+    FAIL with the reason `surplus`)."""
     overheads: list[float] = dataclasses.field(default_factory=list)
     """Per trial this run stored, seconds of sampler and storage work (`_search.Search`)."""
     samplings: list[float] = dataclasses.field(default_factory=list)
@@ -162,10 +166,6 @@ def check_fingerprint(spec: StudySpec, study: optuna.Study) -> None:
         f"--storage")
 
 
-def count(study: optuna.Study, state: TrialState) -> int:
-    return len(study.get_trials(deepcopy=False, states=(state,)))
-
-
 def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers: int = 1,
               log: Callable[[str], None] = lambda _: None,
               progress: Callable[[optuna.Study, float, int], None] | None = None) -> RunSummary:
@@ -194,7 +194,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     if before >= trials:
         log(f"study `{spec.name}` already has {before} complete trials (>= {trials}): "
             f"nothing to do")
-        return RunSummary(study, before, count(study, TrialState.FAIL), 0, 0.0, 0.0, trials)
+        return _summary(study, done_before, set(), time.perf_counter(), trials)
     existing = len(study.get_trials(deepcopy=False))
     session_key = schema.new_session_key(worker_id())
     # One shape from the first write: the workers and seeds are lists, filled in as they exist.
@@ -317,11 +317,15 @@ def _summary(study: optuna.Study, done_before: set[int], mine: set[str], start: 
     hosts complete trials at the same time)."""
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
     new = [t for t in done if t.number not in done_before and schema.worker_of(t) in mine]
-    return RunSummary(study=study, complete=len(done), failed=count(study, TrialState.FAIL),
+    failed = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+    surplus = sum(map(schema.is_surplus, failed))
+    return RunSummary(study=study, complete=len(done), failed=len(failed) - surplus,
+                      surplus=surplus,
                       new_complete=len(new), elapsed=time.perf_counter() - start,
                       objective_time=sum(schema.wall_time(t) or 0.0 for t in new), target=target)
 
 
 def last_failure(study: optuna.Study) -> str | None:
-    failed = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+    failed = [t for t in study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+              if not schema.is_surplus(t)]
     return schema.fail_reason(failed[-1]) if failed else None

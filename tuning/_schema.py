@@ -148,6 +148,11 @@ def fail_reason(trial: FrozenTrial) -> str | None:
     return trial.user_attrs.get(ATTR_FAIL)
 
 
+def is_surplus(trial: FrozenTrial) -> bool:
+    """A FAIL trial that ran fine but finished after other hosts had completed the count."""
+    return trial.state == TrialState.FAIL and (fail_reason(trial) or "").startswith("surplus")
+
+
 def wall_time(trial: FrozenTrial) -> float | None:
     """Seconds the trial spent in the objective (None for one that never reached it)."""
     return _field(trial, ATTR_WALL)

@@ -11,7 +11,17 @@ import scipy.stats
 from optuna.trial import TrialState
 
 from agent import Params, run_suite
-from tuning import load, load_study, open_storage, run_study, runs_frame, trial_params, wall_time
+from tuning import (
+    Progress,
+    load,
+    load_study,
+    open_storage,
+    run_study,
+    runs_frame,
+    trial_params,
+    wall_time,
+)
+from tuning._search import SURPLUS
 
 
 @pytest.fixture(params=["journal", "sqlite"])
@@ -117,3 +127,20 @@ def test_infinite_objective_fails_the_trial(write_study, journal, monkeypatch):
     assert summary.complete == 0
     reasons = {t.user_attrs["fail_reason"] for t in study.get_trials(states=(TrialState.FAIL,))}
     assert reasons and all("MWG is not finite" in r for r in reasons)
+
+
+def test_surplus_trials_are_not_counted_as_failures(write_study, journal):
+    """A trial that ran fine but came after other hosts completed the count is stored FAIL
+    `surplus`; the summary, the progress line and the last failure tell it apart."""
+    spec = load_study(str(write_study(baselines=[])))
+    result = run_study(spec, storage_url=journal, trials=2)
+    study = load(open_storage(journal), spec.name)
+    for reason in ("objective MH is not finite: [nan]", SURPLUS):
+        trial = study.ask()
+        study._storage.set_trial_user_attr(trial._trial_id, "fail_reason", reason)
+        study.tell(trial, state=TrialState.FAIL)
+    again = run_study(spec, storage_url=journal, trials=2)  # nothing to do: the summary only
+    assert (result.failed, again.failed, again.surplus) == (0, 1, 1)
+    assert again.last_failure == "objective MH is not finite: [nan]"
+    line = Progress(2).line(study, 1.0, 2)
+    assert "· 1 failed · 1 surplus ·" in line, line
