@@ -7,8 +7,9 @@ PostgreSQL. The search stores every trial that way, so this subclass writes the 
 Optuna's own tables in one transaction of eight statements: the study-row lock Optuna takes,
 the trial row, its number (counted and set as Optuna does) and one multi-row insert per table
 (values, parameters, user and system attrs), with the JSON encoded before the lock is taken.
-Each parameter's distribution is checked against the study's first record of it once per
-process (Optuna checks on every trial; a study's distributions do not change under it).
+Each parameter's distribution is checked against the study's stored record of it until one has
+passed, then no more in this process (Optuna checks on every trial; a study's distributions do
+not change under it).
 Everything else is Optuna's.
 """
 
@@ -79,8 +80,9 @@ class BulkRDBStorage(RDBStorage):
         return frozen
 
     def _check_distributions(self, session: Any, study_id: int, template: FrozenTrial) -> None:
-        """Optuna's compatibility check of each parameter with the study's first record of it,
-        once per parameter and process."""
+        """Optuna's compatibility check of each parameter with the study's record of it, once per
+        parameter and process after a stored record has passed it (until then a rolled-back
+        first write would leave nothing to have checked against)."""
         for name, dist in template.distributions.items():
             as_json = distributions.distribution_to_json(dist)
             if self._checked.get((study_id, name)) == as_json:
@@ -93,7 +95,7 @@ class BulkRDBStorage(RDBStorage):
             if earlier is not None:
                 distributions.check_distribution_compatibility(
                     distributions.json_to_distribution(earlier), dist)
-            self._checked[(study_id, name)] = as_json
+                self._checked[(study_id, name)] = as_json
 
 
 def _rows(template: FrozenTrial) -> list[tuple[Any, list[dict[str, Any]]]]:
