@@ -74,11 +74,11 @@ def floor(storage: str, prepare_s: float) -> tuple[float, float]:
     prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))
     warm_up()
     sets = [trial_params(t) for t in trials]
+    cores = usable_cores()
     start = time.perf_counter()
     for params in sets:
         evaluate(spec, params)
-    sequential = (time.perf_counter() - start) / usable_cores() + prepare_s
-    cores = usable_cores()
+    sequential = (time.perf_counter() - start) / cores + prepare_s
     with multiprocessing.get_context("fork").Pool(cores) as pool:  # copies the environments
         start = time.perf_counter()
         pool.starmap(_evaluate, [(spec, p) for p in sets], chunksize=8)

@@ -66,6 +66,8 @@ ATTR_RUNS = "runs"
 ATTR_AGGREGATES = "aggregates"
 ATTR_WALL = "wall_time"
 ATTR_FAIL = "fail_reason"
+SURPLUS = "surplus: the study already held its count when this trial finished (another process)"
+"""The `fail_reason` of a trial that ran fine but came after other hosts completed the count."""
 ATTR_RESULT = "result"
 ATTR_BASELINE = "baseline"
 ATTR_RETRIES = "retries"
@@ -150,7 +152,7 @@ def fail_reason(trial: FrozenTrial) -> str | None:
 
 def is_surplus(trial: FrozenTrial) -> bool:
     """A FAIL trial that ran fine but finished after other hosts had completed the count."""
-    return trial.state == TrialState.FAIL and (fail_reason(trial) or "").startswith("surplus")
+    return trial.state == TrialState.FAIL and fail_reason(trial) == SURPLUS
 
 
 def wall_time(trial: FrozenTrial) -> float | None:

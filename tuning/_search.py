@@ -48,7 +48,6 @@ SYNC_INTERVAL = 1.0
 """Seconds between reads of the storage for other processes' trials (and enqueued ones)."""
 FINISHED = (TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED)
 MAX_FAILURES = 25  # consecutive failed trials before the search gives up
-SURPLUS = "surplus: the study already held its count when this trial finished (another process)"
 
 
 @dataclasses.dataclass
@@ -323,10 +322,10 @@ class Search:
         if ahead < target:
             self.storage.set_trial_state_values(trial_id, TrialState.COMPLETE, stored.values)
             return
-        schema.write_trial_attrs(self.storage, trial_id, {schema.ATTR_FAIL: SURPLUS})
+        schema.write_trial_attrs(self.storage, trial_id, {schema.ATTR_FAIL: schema.SURPLUS})
         self.storage.set_trial_state_values(trial_id, TrialState.FAIL)
         stored.state = TrialState.FAIL
-        stored.user_attrs = {**stored.user_attrs, schema.ATTR_FAIL: SURPLUS}
+        stored.user_attrs = {**stored.user_attrs, schema.ATTR_FAIL: schema.SURPLUS}
 
     def _finish_claimed(self, trial_id: int, stored: FrozenTrial, target: int | None) -> None:
         """An enqueued trial, claimed in the storage: its writes one by one (a few per study);

@@ -26,14 +26,14 @@ def _rate_bounds(deaths: int, runs: int, confidence: float) -> tuple[float, floa
     """`rate_bounds`, remembered: SciPy takes ~5 ms a call, and the search makes one a trial."""
     if runs < 1:
         return 0.0, 1.0
-    ci = stats.binomtest(int(deaths), int(runs)).proportion_ci(
+    ci = stats.binomtest(deaths, runs).proportion_ci(
         confidence_level=2 * confidence - 1, method="exact")
     return float(ci.low), float(ci.high)
 
 
 def rate_interval(deaths: int, runs: int, confidence: float = 0.95) -> tuple[float, float]:
     """Two-sided exact (Clopper–Pearson) interval of a death rate."""
-    ci = stats.binomtest(int(deaths), int(runs)).proportion_ci(confidence_level=confidence,
+    ci = stats.binomtest(deaths, runs).proportion_ci(confidence_level=confidence,
                                                                method="exact")
     return float(ci.low), float(ci.high)
 

@@ -109,10 +109,10 @@ def _rdb(url: str) -> BulkRDBStorage:
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):
         try:
-            return BulkRDBStorage(url, engine_kwargs=kwargs, heartbeat_interval=HEARTBEAT_INTERVAL,
-                              grace_period=GRACE_PERIOD,
-                              heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
-                                  max_retry=MAX_RETRIES))
+            return BulkRDBStorage(url, engine_kwargs=kwargs,
+                                  heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
+                                  heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
+                                      max_retry=MAX_RETRIES))
         except ImportError as exc:  # the URL's database driver (Optuna wraps its ImportError)
             raise ConfigError(f"--storage {url!r}: {_missing_driver(url, exc)}") from None
         except sqlalchemy.exc.OperationalError as exc:  # no server, wrong database or password

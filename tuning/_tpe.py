@@ -77,7 +77,7 @@ class TPESampler(optuna.samplers.TPESampler):
                                                  handle_below=False)
         samples_below = mpe_below.sample(self._rng.rng, self._n_ei_candidates)
         acq_func_vals = self._compute_acquisition_func(samples_below, mpe_below, mpe_above)
-        ret = optuna.samplers.TPESampler._compare(samples_below, acq_func_vals)  # noqa: SLF001
+        ret = self._compare(samples_below, acq_func_vals)
         for param_name, dist in search_space.items():
             ret[param_name] = dist.to_external_repr(ret[param_name])
         return ret

@@ -7,6 +7,7 @@ private methods of Optuna 5; these tests are what tells a new Optuna release bro
 
 from __future__ import annotations
 
+import copy
 import datetime
 import math
 import multiprocessing
@@ -156,23 +157,15 @@ def test_bulk_storage_refuses_an_incompatible_distribution_like_optuna(rdb_url):
     try:
         bulk.create_new_trial(study, template_trial=TEMPLATES[0])
         other = BulkRDBStorage(rdb_url)  # a second process: it has checked nothing yet
-        clash = TEMPLATES[0]
-        clash = FrozenTrial(**{**_fields(clash), "params": {**clash.params, "c": 1.0},
-                               "distributions": {**clash.distributions,
-                                                 "c": FloatDistribution(0, 2)}})
+        clash = copy.copy(TEMPLATES[0])
+        clash.params = {**clash.params, "c": 1.0}
+        clash.distributions = {**clash.distributions, "c": FloatDistribution(0, 2)}
         with pytest.raises(ValueError, match="Cannot set different distribution kind"):
             other.create_new_trial(study, template_trial=clash)
         assert len(bulk.get_all_trials(study)) == 1  # nothing half-written
     finally:
         bulk.delete_study(study)
 
-
-def _fields(t: FrozenTrial) -> dict:
-    return {"number": t.number, "state": t.state, "value": None, "values": t.values,
-            "datetime_start": t.datetime_start, "datetime_complete": t.datetime_complete,
-            "params": t.params, "distributions": t.distributions, "user_attrs": t.user_attrs,
-            "system_attrs": t.system_attrs, "intermediate_values": t.intermediate_values,
-            "trial_id": t._trial_id}
 
 
 def _write_trials(url: str, study: int, n: int) -> None:

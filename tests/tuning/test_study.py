@@ -21,7 +21,7 @@ from tuning import (
     trial_params,
     wall_time,
 )
-from tuning._search import SURPLUS
+from tuning._schema import SURPLUS
 
 
 @pytest.fixture(params=["journal", "sqlite"])
