@@ -118,6 +118,9 @@ def _rdb(url: str) -> BulkRDBStorage:
         except sqlalchemy.exc.OperationalError as exc:  # no server, wrong database or password
             raise ConfigError(f"--storage {url!r}: cannot connect "
                               f"({' '.join(str(exc.orig).split())[:200]})") from None
+        except sqlalchemy.exc.ArgumentError as exc:  # an unknown dialect or driver, a bad URL
+            raise ConfigError(f"--storage {url!r}: not a database URL SQLAlchemy can use "
+                              f"({' '.join(str(exc).split())[:200]})") from None
         except sqlalchemy.exc.SQLAlchemyError:  # concurrent CREATE TABLE: the next try sees them
             if attempt == 4:
                 raise

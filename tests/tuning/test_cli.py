@@ -44,6 +44,8 @@ def test_description_change_is_not_a_new_study(write_study, journal, cli):
     (["--study", "smoke", "--workers", "many"], 2, "--workers 'many': give a count or `auto`"),
     (["--study", "smoke", "--trials", "x"], 2, "argument --trials: invalid int value: 'x'"),
     (["--study", "smoke", "--storage", "redis://localhost"], 2, "not a supported URL"),
+    (["--study", "smoke", "--storage", "mysql+nosuchdriver://x/y"], 2,
+     "not a database URL SQLAlchemy can use"),
     (["frobnicate"], 2, "invalid choice: 'frobnicate'"),
     ([], 2, "give a study"),
     (["simulate", "--params", "paper-finall"], 2,
