@@ -213,11 +213,11 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
             schema.write_session(study, session_key,
                                  {**session, schema.SESSION_WORKERS: [worker_id(), *ids]})
 
-    _warm_environments(spec, log)
     stop = multiprocessing.get_context("fork").Event()
     overheads: list[float] = []
     samplings: list[float] = []
-    try:
+    try:  # from here on the session ends however this process stops, short of SIGKILL
+        _warm_environments(spec, log)
         with _graceful_interrupt(stop, log):
             overheads, samplings = search(
                 spec, study, build_sampler(spec.sampler, seed, spec), target=trials,

@@ -27,6 +27,7 @@ from optuna.trial import TrialState
 from tests.conftest import one_line_error
 from tuning import load_study, signals_held
 from tuning._processes import STOP_SIGNALS
+from tuning._schema import SESSION_ENDED
 
 from .conftest import TINY, gw_tune_subprocess
 from .test_workers import kill_mid_search, trials_of
@@ -120,6 +121,7 @@ def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, r
     assert proc.returncode == 130 and one_line_error(err).startswith("Error: interrupted")
     (first,) = sessions(url, spec.name).values()
     assert isinstance(first["workers"], list) and isinstance(first["worker_seeds"], list)
+    assert first.get(SESSION_ENDED)  # or later sessions would take it for another host's
 
     kill_mid_search(args, tmp_path, url, spec.name, min_complete=1)
     before = complete_values(url, spec.name)
