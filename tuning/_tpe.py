@@ -2,24 +2,59 @@
 
 On each ask `optuna.samplers.TPESampler` converts the parameters of every finished trial to its
 internal representation and parses every trial's constraints from its system attrs: pure-Python
-work that grows with the study (at trial 1,000 of the final study most of its ask). A finished
-trial never changes, so this subclass remembers both per trial and otherwise runs Optuna's own
-code. It samples exactly what Optuna's sampler samples (tested against it,
-`tests/tuning/test_tpe.py`): it overrides private methods of Optuna 5, which that test guards.
+work that grows with the study. A finished trial never changes, so this subclass keeps both per
+trial (the parameters as rows of one array), and computes the Parzen estimators' samples and
+log-densities with `tuning._parzen`, which gives Optuna's floats in fewer passes; otherwise it
+runs Optuna's own code. It samples exactly what Optuna's sampler samples (tested against it,
+`tests/tuning/test_speedups.py`): it overrides private methods of Optuna 5, which that test
+guards.
 """
 
 from __future__ import annotations
 
+import operator
 from typing import Any
 
 import numpy as np
 import optuna
 from optuna.distributions import BaseDistribution, CategoricalDistribution
 from optuna.samplers._tpe import sampler as _optuna_tpe
+from optuna.samplers._tpe.parzen_estimator import _ParzenEstimator
 from optuna.study import Study
 from optuna.trial import FrozenTrial, TrialState
 
+from tuning import _parzen
+
+_NUMBER = operator.attrgetter("_number")  # `FrozenTrial.number` without the property call
 _Row = tuple[float, ...] | None  # a trial's internal values, None if it lacks a parameter
+
+
+class _Table:
+    """The internal values of finished trials, one row each, for one search space."""
+
+    def __init__(self, width: int) -> None:
+        self.rows = np.empty((64, width))
+        self.size = 0
+        self.at: dict[int, int | None] = {}  # trial id -> its row (None: lacks a parameter)
+
+    def add(self, trial_id: int, row: _Row) -> int | None:
+        if row is None:
+            self.at[trial_id] = None
+            return None
+        if self.size == len(self.rows):
+            self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
+        self.rows[self.size] = row
+        self.at[trial_id] = self.size
+        self.size += 1
+        return self.size - 1
+
+    def take(self, picks: list[int], extra: list[tuple[float, ...]]) -> np.ndarray:
+        """Rows `picks` in order; a negative pick -1-j is row j of `extra`."""
+        if not extra:
+            return self.rows[np.asarray(picks, dtype=np.intp)]
+        rows = np.concatenate([self.rows[:self.size], np.array(extra, dtype=float)])
+        index = np.asarray(picks, dtype=np.intp)
+        return rows[np.where(index < 0, self.size - 1 - index, index)]
 
 
 class TPESampler(optuna.samplers.TPESampler):
@@ -27,25 +62,33 @@ class TPESampler(optuna.samplers.TPESampler):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._rows: dict[tuple[tuple[str, BaseDistribution], ...], dict[int, _Row]] = {}
+        self._tables: dict[tuple[tuple[str, BaseDistribution], ...], _Table] = {}
         self._infeasibility: dict[int, float] = {}
 
     def _get_internal_repr(self, trials: list[FrozenTrial],
                            search_space: dict[str, BaseDistribution],
                            study: Study) -> dict[str, np.ndarray]:
-        known = self._rows.setdefault(tuple(search_space.items()), {})
-        rows = []
+        table = self._tables.get(key := tuple(search_space.items()))
+        if table is None:
+            table = self._tables[key] = _Table(len(search_space))
+        in_flight: list[tuple[float, ...]] = []  # their parameters may still grow: not kept
+        picks = []
         for trial in trials:
-            if not trial.state.is_finished():  # in flight: its parameters may still grow
-                row = self._row(trial, search_space, study)
-            elif (row := known.get(trial._trial_id, ())) == ():  # noqa: SLF001
-                row = known[trial._trial_id] = self._row(trial, search_space, study)  # noqa: SLF001
-            if row is not None:
-                rows.append(row)
-        table = np.array(rows, dtype=float).reshape(len(rows), len(search_space))
+            if not trial.state.is_finished():
+                if (row := self._row(trial, search_space, study)) is not None:
+                    picks.append(-1 - len(in_flight))
+                    in_flight.append(row)
+                continue
+            if (trial_id := trial._trial_id) in table.at:  # noqa: SLF001
+                at = table.at[trial_id]
+            else:
+                at = table.add(trial_id, self._row(trial, search_space, study))
+            if at is not None:
+                picks.append(at)
+        values = table.take(picks, in_flight)
         # Optuna's columns are np.asarray of the values: int64 for a categorical's indices.
-        return {name: (table[:, i].astype(np.int64)
-                       if rows and isinstance(dist, CategoricalDistribution) else table[:, i])
+        return {name: (values[:, i].astype(np.int64)
+                       if picks and isinstance(dist, CategoricalDistribution) else values[:, i])
                 for i, (name, dist) in enumerate(search_space.items())}
 
     def _row(self, trial: FrozenTrial, search_space: dict[str, BaseDistribution],
@@ -69,18 +112,27 @@ class TPESampler(optuna.samplers.TPESampler):
         if self._gamma is None:
             self._gamma = (_optuna_tpe.default_gamma if len(study.directions) <= 1
                            else _optuna_tpe.default_gamma_multiobjective)
-        n = sum(t.state != TrialState.RUNNING for t in trials)
+        n = (sum(t.state != TrialState.RUNNING for t in trials) if self._constant_liar
+             else len(trials))
         below_trials, above_trials = self._split_trials(study, trials, self._gamma(n))
         mpe_below = self._build_parzen_estimator(study, search_space, below_trials,
                                                  handle_below=True)
         mpe_above = self._build_parzen_estimator(study, search_space, above_trials,
                                                  handle_below=False)
-        samples_below = mpe_below.sample(self._rng.rng, self._n_ei_candidates)
+        samples_below = mpe_below._untransform(_parzen.sample(  # noqa: SLF001
+            mpe_below._mixture_distribution, self._rng.rng, self._n_ei_candidates))  # noqa: SLF001
         acq_func_vals = self._compute_acquisition_func(samples_below, mpe_below, mpe_above)
         ret = self._compare(samples_below, acq_func_vals)
         for param_name, dist in search_space.items():
             ret[param_name] = dist.to_external_repr(ret[param_name])
         return ret
+
+    def _compute_acquisition_func(self, samples: dict[str, np.ndarray],
+                                  mpe_below: _ParzenEstimator,
+                                  mpe_above: _ParzenEstimator) -> np.ndarray:
+        x = mpe_below._transform(samples)  # noqa: SLF001 (both share the search space)
+        return (_parzen.log_pdf(mpe_below._mixture_distribution, x)  # noqa: SLF001
+                - _parzen.log_pdf(mpe_above._mixture_distribution, x))  # noqa: SLF001
 
     def _infeasible_score(self, trial: FrozenTrial) -> float:
         """Optuna's `_get_infeasible_trial_score`, remembered per finished trial."""
@@ -114,6 +166,6 @@ class TPESampler(optuna.samplers.TPESampler):
         n_infeasible = min(n_below, len(infeasible))
         below = below_complete + below_pruned + infeasible[:n_infeasible]
         above = above_complete + above_pruned + infeasible[n_infeasible:] + running
-        below.sort(key=lambda t: t.number)
-        above.sort(key=lambda t: t.number)
+        below.sort(key=_NUMBER)
+        above.sort(key=_NUMBER)
         return below, above

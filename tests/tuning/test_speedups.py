@@ -1,8 +1,9 @@
 """The two speed-ups that stand in for Optuna parts: they must behave exactly like those parts.
 
-`tuning._tpe.TPESampler` must sample what `optuna.samplers.TPESampler` samples, and
-`tuning._rdb.BulkRDBStorage` must store what `optuna.storages.RDBStorage` stores. Both override
-private methods of Optuna 5; these tests are what tells a new Optuna release broke them.
+`tuning._tpe.TPESampler` (with `tuning._parzen`'s numerics) must sample what
+`optuna.samplers.TPESampler` samples, and `tuning._rdb.BulkRDBStorage` must store what
+`optuna.storages.RDBStorage` stores. Both override private methods of Optuna 5; these tests are
+what tells a new Optuna release broke them.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from optuna.storages import RDBStorage
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
+from tuning import _parzen
 from tuning._rdb import BulkRDBStorage
 from tuning._tpe import TPESampler
 
@@ -54,8 +56,11 @@ def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) 
     return sampled
 
 
+@pytest.mark.parametrize("compiled_from", [0, 10**12], ids=["compiled", "numpy"])
 @pytest.mark.parametrize("directions", [["maximize", "minimize"], ["minimize"]])
-def test_the_cached_tpe_samples_exactly_what_optunas_tpe_samples(directions):
+def test_the_cached_tpe_samples_exactly_what_optunas_tpe_samples(directions, compiled_from,
+                                                                 monkeypatch):
+    monkeypatch.setattr(_parzen, "COMPILED_FROM", compiled_from)  # both log-density paths
     ours = _drive(TPESampler(multivariate=True, seed=3, n_startup_trials=5), directions, 120)
     optunas = _drive(optuna.samplers.TPESampler(multivariate=True, seed=3, n_startup_trials=5),
                      directions, 120)
