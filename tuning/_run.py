@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import multiprocessing
 import signal
 import threading
@@ -218,6 +219,10 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     samplings: list[float] = []
     try:  # from here on the session ends however this process stops, short of SIGKILL
         _warm_environments(spec, log)
+        # What exists now (numba, the environments) outlives the search: keep it out of the
+        # cyclic collector's full passes (~0.15 s each) and its pages unwritten in the forked
+        # evaluators (Python's advice for fork without exec).
+        gc.freeze()
         with _graceful_interrupt(stop, log):
             overheads, samplings = search(
                 spec, study, build_sampler(spec.sampler, seed, spec), target=trials,
@@ -225,6 +230,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                 on_evaluators=record_evaluators,
                 progress=(lambda: progress(study, start, before)) if progress else lambda: None)
     finally:  # other sessions stop counting on this one's trials (see `_search.Search.margin`)
+        gc.unfreeze()
         with contextlib.suppress(Exception):
             n = max(len(overheads), 1)
             schema.end_session(study, session_key, session,
