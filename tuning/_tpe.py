@@ -20,7 +20,8 @@ import optuna
 from optuna.distributions import BaseDistribution, CategoricalDistribution
 from optuna.samplers._tpe import sampler as _optuna_tpe
 from optuna.samplers._tpe.parzen_estimator import _ParzenEstimator
-from optuna.study import Study
+from optuna.study import Study, StudyDirection
+from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen
@@ -64,6 +65,7 @@ class TPESampler(optuna.samplers.TPESampler):
         super().__init__(*args, **kwargs)
         self._tables: dict[tuple[tuple[str, BaseDistribution], ...], _Table] = {}
         self._infeasibility: dict[int, float] = {}
+        self._values: _Table | None = None  # complete trials' objective values
 
     def _get_internal_repr(self, trials: list[FrozenTrial],
                            search_space: dict[str, BaseDistribution],
@@ -147,17 +149,24 @@ class TPESampler(optuna.samplers.TPESampler):
                       n_below: int) -> tuple[list[FrozenTrial], list[FrozenTrial]]:
         """Optuna's `_split_trials` (5.x) with the infeasibility scores remembered."""
         complete, pruned, running, infeasible = [], [], [], []
-        for t in trials:
-            if t.state == TrialState.RUNNING:
+        known = self._infeasibility
+        for t in trials:  # runs over the whole study on every ask: one dict lookup a trial
+            if (state := t.state) == TrialState.RUNNING:
                 running.append(t)
-            elif self._infeasible_score(t) > 0:
+                continue
+            if (score := known.get(t._trial_id)) is None:  # noqa: SLF001
+                score = self._infeasible_score(t)
+            if score > 0:
                 infeasible.append(t)
-            elif t.state == TrialState.COMPLETE:
+            elif state == TrialState.COMPLETE:
                 complete.append(t)
             else:
                 pruned.append(t)
-        below_complete, above_complete = _optuna_tpe._split_complete_trials(  # noqa: SLF001
-            complete, study, n_below)
+        if len(study.directions) > 1:
+            below_complete, above_complete = self._split_multi_objective(complete, study, n_below)
+        else:
+            below_complete, above_complete = _optuna_tpe._split_complete_trials(  # noqa: SLF001
+                complete, study, n_below)
         n_below = max(0, n_below - len(below_complete))
         below_pruned, above_pruned = _optuna_tpe._split_pruned_trials(  # noqa: SLF001
             pruned, study, n_below)
@@ -169,3 +178,39 @@ class TPESampler(optuna.samplers.TPESampler):
         below.sort(key=_NUMBER)
         above.sort(key=_NUMBER)
         return below, above
+
+    def _split_multi_objective(self, trials: list[FrozenTrial], study: Study,
+                               n_below: int) -> tuple[list[FrozenTrial], list[FrozenTrial]]:
+        """Optuna's `_split_complete_trials_multi_objective` (5.x), each trial's values read
+        once."""
+        n_below = min(n_below, len(trials))
+        if n_below == 0:
+            return [], list(trials)
+        if n_below == len(trials):
+            return list(trials), []
+        if self._values is None:
+            self._values = _Table(len(study.directions))
+        rows = []
+        for t in trials:
+            if (row := self._values.at.get(t._trial_id)) is None:  # noqa: SLF001
+                row = self._values.add(t._trial_id, tuple(t.values))  # noqa: SLF001
+            assert row is not None  # a complete trial has its values
+            rows.append(row)
+        lvals = self._values.take(rows, [])
+        lvals *= [-1.0 if d == StudyDirection.MAXIMIZE else 1.0 for d in study.directions]
+        ranks = _fast_non_domination_rank(lvals, n_below=n_below)
+        rank_values, rank_counts = np.unique(ranks, return_counts=True)
+        last_rank = int(np.max(rank_values[np.cumsum(rank_counts) <= n_below], initial=-1))
+        indices = np.arange(len(trials))
+        indices_below = indices[ranks <= last_rank]
+        if indices_below.size < n_below:  # tie-break by hypervolume subset selection (HSSP)
+            tie = ranks == last_rank + 1
+            tie_lvals = lvals[tie]
+            indices_below = np.append(indices_below, _optuna_tpe._solve_hssp_with_cache(  # noqa: SLF001
+                tuple(tie_lvals.ravel()), tuple(indices[tie]), n_below - indices_below.size,
+                tuple(_optuna_tpe._get_reference_point(tie_lvals))))  # noqa: SLF001
+        is_below = np.zeros(len(trials), dtype=bool)
+        is_below[indices_below] = True
+        flags = is_below.tolist()
+        return ([t for t, b in zip(trials, flags, strict=True) if b],
+                [t for t, b in zip(trials, flags, strict=True) if not b])
