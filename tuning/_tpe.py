@@ -13,7 +13,7 @@ guards.
 from __future__ import annotations
 
 import operator
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import optuna
@@ -58,6 +58,13 @@ class _Table:
         return rows[np.where(index < 0, self.size - 1 - index, index)]
 
 
+class _Groups(NamedTuple):
+    complete: list[FrozenTrial]
+    pruned: list[FrozenTrial]
+    running: list[FrozenTrial]
+    infeasible: list[FrozenTrial]
+
+
 class TPESampler(optuna.samplers.TPESampler):
     """`optuna.samplers.TPESampler` with per-trial results remembered (same arguments)."""
 
@@ -76,7 +83,7 @@ class TPESampler(optuna.samplers.TPESampler):
         in_flight: list[tuple[float, ...]] = []  # their parameters may still grow: not kept
         picks = []
         for trial in trials:
-            if not trial.state.is_finished():
+            if (state := trial.state) is TrialState.RUNNING or state is TrialState.WAITING:
                 if (row := self._row(trial, search_space, study)) is not None:
                     picks.append(-1 - len(in_flight))
                     in_flight.append(row)
@@ -102,7 +109,7 @@ class TPESampler(optuna.samplers.TPESampler):
 
     def _sample(self, study: Study, trial: FrozenTrial,
                 search_space: dict[str, BaseDistribution]) -> dict[str, Any]:
-        # Optuna's `TPESampler._sample` (5.x), with `_split_trials` below.
+        # Optuna's `TPESampler._sample` (5.x), with its `_split_trials` in `_sort_out` and `_split`.
         if self._constant_liar:
             states = [TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING]
         else:
@@ -110,13 +117,14 @@ class TPESampler(optuna.samplers.TPESampler):
         trials = study._get_trials(deepcopy=False, states=states,  # noqa: SLF001
                                    use_cache=not self._constant_liar)
         if self._constant_liar:
-            trials = [t for t in trials if trial.number != t.number]
+            me = trial.number
+            trials = [t for t in trials if t._number != me]  # noqa: SLF001
         if self._gamma is None:
             self._gamma = (_optuna_tpe.default_gamma if len(study.directions) <= 1
                            else _optuna_tpe.default_gamma_multiobjective)
-        n = (sum(t.state != TrialState.RUNNING for t in trials) if self._constant_liar
-             else len(trials))
-        below_trials, above_trials = self._split_trials(study, trials, self._gamma(n))
+        groups = self._sort_out(trials)
+        n = len(trials) - len(groups.running)
+        below_trials, above_trials = self._split(study, groups, self._gamma(n))
         mpe_below = self._build_parzen_estimator(study, search_space, below_trials,
                                                  handle_below=True)
         mpe_above = self._build_parzen_estimator(study, search_space, above_trials,
@@ -145,23 +153,29 @@ class TPESampler(optuna.samplers.TPESampler):
                 self._infeasibility[trial._trial_id] = score  # noqa: SLF001
         return score
 
-    def _split_trials(self, study: Study, trials: list[FrozenTrial],
-                      n_below: int) -> tuple[list[FrozenTrial], list[FrozenTrial]]:
-        """Optuna's `_split_trials` (5.x) with the infeasibility scores remembered."""
-        complete, pruned, running, infeasible = [], [], [], []
+    def _sort_out(self, trials: list[FrozenTrial]) -> _Groups:
+        """The trials as Optuna's `_split_trials` sorts them out first, the infeasibility scores
+        remembered; a pass over the whole study on every ask, so one dict lookup a trial."""
+        groups = _Groups([], [], [], [])
         known = self._infeasibility
-        for t in trials:  # runs over the whole study on every ask: one dict lookup a trial
-            if (state := t.state) == TrialState.RUNNING:
-                running.append(t)
+        for t in trials:
+            if (state := t.state) is TrialState.RUNNING:
+                groups.running.append(t)
                 continue
             if (score := known.get(t._trial_id)) is None:  # noqa: SLF001
                 score = self._infeasible_score(t)
             if score > 0:
-                infeasible.append(t)
-            elif state == TrialState.COMPLETE:
-                complete.append(t)
+                groups.infeasible.append(t)
+            elif state is TrialState.COMPLETE:
+                groups.complete.append(t)
             else:
-                pruned.append(t)
+                groups.pruned.append(t)
+        return groups
+
+    def _split(self, study: Study, groups: _Groups,
+               n_below: int) -> tuple[list[FrozenTrial], list[FrozenTrial]]:
+        """The rest of Optuna's `_split_trials` (5.x): `n_below` trials below, the rest above."""
+        complete, pruned, running, infeasible = groups
         if len(study.directions) > 1:
             below_complete, above_complete = self._split_multi_objective(complete, study, n_below)
         else:
