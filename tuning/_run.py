@@ -201,11 +201,6 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     # One shape from the first write: the workers and seeds are lists, filled in as they exist.
     session = provenance(trials=trials, worker_count=workers, worker_seeds=[],
                          **{schema.SESSION_WORKERS: [worker_id()]})
-    schema.write_session(study, session_key, session)
-    seed = session_seed(spec, existing, session_rank(study.user_attrs, session_key))
-    session["worker_seeds"] = [seed]  # one sampler per session, in this process
-    schema.write_session(study, session_key, session)
-
     mine = {worker_id()}  # the processes whose trials this session stores
 
     def record_evaluators(ids: list[str]) -> None:
@@ -217,7 +212,11 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     stop = multiprocessing.get_context("fork").Event()
     overheads: list[float] = []
     samplings: list[float] = []
-    try:  # from here on the session ends however this process stops, short of SIGKILL
+    try:  # from its first record on, the session ends however this process stops, short of SIGKILL
+        schema.write_session(study, session_key, session)
+        seed = session_seed(spec, existing, session_rank(study.user_attrs, session_key))
+        session["worker_seeds"] = [seed]  # one sampler per session, in this process
+        schema.write_session(study, session_key, session)
         _warm_environments(spec, log)
         # What exists now (numba, the environments) outlives the search: keep it out of the
         # cyclic collector's full passes (~0.15 s each) and its pages unwritten in the forked

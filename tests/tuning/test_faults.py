@@ -133,6 +133,23 @@ def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, r
     assert_settled(url, spec.name, 8, before)
 
 
+def test_a_stop_right_after_the_first_session_record_still_ends_the_session(
+        write_study, journal, monkeypatch):
+    """The signal of the test above, landing between the session's first record (what that test
+    waits for) and the environments' build: the record must still say the session ended."""
+    import tuning._run
+
+    def interrupted(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tuning._run, "session_seed", interrupted)  # the step after the record
+    spec = load_study(str(write_study()))
+    with pytest.raises(KeyboardInterrupt):
+        tuning._run.run_study(spec, storage_url=journal, trials=2)
+    (record,) = sessions(journal, spec.name).values()
+    assert record.get(SESSION_ENDED)
+
+
 def test_an_old_count_shaped_session_record_does_not_block_resuming(write_study, journal, tmp_path):
     """Storages poisoned by the old two-shape session record (an int under `workers`) resume."""
     from tuning import load, open_storage
