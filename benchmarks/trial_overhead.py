@@ -7,8 +7,9 @@ The final study with `iterations: 2` (a near-free objective: 180 runs of 2 steps
 (deleted afterwards). Overhead is what the search loop measures for each trial it stores: its
 time outside the evaluation — the sampler's ask, reading other processes' trials, the one write
 of the finished trial, progress (`tuning._search.Search.overheads`) — and its two parts, the
-sampler's ask and the rest (the storage). Printed as means over trials 1–100 and over the last
-100, and their ratio.
+sampler's ask and the rest (the storage). Printed as means over trials 1–100, over trials
+51–150 (around trial 100: the first hundred include the start-up trials TPE samples at random,
+at no cost) and over the last 100, and the last one's ratio to each.
 """
 
 from __future__ import annotations
@@ -41,8 +42,10 @@ def measure(storage: str, trials: int) -> dict[str, float]:
     out: dict[str, float] = {"trials": len(total), "wall_s": result.elapsed}
     for part, ms in (("total", total), ("sampler", sampler), ("storage", storage)):
         first, last = statistics.mean(ms[:100]), statistics.mean(ms[-100:])
-        out.update({f"{part}_first_100_ms": first, f"{part}_last_100_ms": last,
-                    f"{part}_last_over_first": last / first})
+        around = statistics.mean(ms[50:150])
+        out.update({f"{part}_first_100_ms": first, f"{part}_around_100_ms": around,
+                    f"{part}_last_100_ms": last, f"{part}_last_over_first": last / first,
+                    f"{part}_last_over_around": last / around})
     return out
 
 
@@ -66,8 +69,9 @@ def main() -> None:
     for name, r in rows.items():
         for part in ("total", "sampler", "storage"):
             print(f"{name:>10} {part:>8}: trials 1-100 {r[f'{part}_first_100_ms']:6.1f} ms, "
+                  f"51-150 {r[f'{part}_around_100_ms']:6.1f} ms, "
                   f"last 100 {r[f'{part}_last_100_ms']:6.1f} ms "
-                  f"(x{r[f'{part}_last_over_first']:.2f})")
+                  f"(x{r[f'{part}_last_over_first']:.2f}, x{r[f'{part}_last_over_around']:.2f})")
         print(f"{name:>10}: wall {r['wall_s']:.0f} s for {r['trials']:.0f} trials")
 
 
