@@ -31,12 +31,13 @@ _Row = tuple[float, ...] | None  # a trial's internal values, None if it lacks a
 
 
 class _Table:
-    """The internal values of finished trials, one row each, for one search space."""
+    """Floats kept per finished trial, one row each: its parameters' internal values (one table
+    per search space) or its objective values."""
 
     def __init__(self, width: int) -> None:
         self.rows = np.empty((64, width))
         self.size = 0
-        self.at: dict[int, int | None] = {}  # trial id -> its row (None: lacks a parameter)
+        self.at: dict[int, int | None] = {}  # trial id -> its row (None: no row, lacks a value)
 
     def add(self, trial_id: int, row: _Row) -> int | None:
         if row is None:
