@@ -13,7 +13,6 @@ phases of a noisy machine. Prints min / median ms.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import tempfile
 import time
@@ -21,13 +20,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 import optuna
+from trial_overhead import near_free  # benchmarks/, beside this script
 
-from tuning import StudySpec, build_sampler, load_study, open_storage, run_study
+from tuning import build_sampler, load_study, open_storage, run_study
 
 
-def _stored_trials(spec: StudySpec, trials: int) -> tuple[list[optuna.trial.FrozenTrial], list]:
-    spec = dataclasses.replace(spec, name="tpe-ask",
-                               suite=dataclasses.replace(spec.suite, iterations=2))
+def _stored_trials(trials: int) -> tuple[list[optuna.trial.FrozenTrial], list]:
+    spec = near_free("tpe-ask")
     with tempfile.TemporaryDirectory() as tmp:
         url = str(Path(tmp) / "t.journal")
         run_study(spec, storage_url=url, trials=trials)
@@ -50,11 +49,10 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=80)
     args = parser.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    spec = load_study("final")
-    stored, directions = _stored_trials(spec, max(args.trials, *args.at))
+    stored, directions = _stored_trials(max(args.trials, *args.at))
     for n in args.at:
         theirs = _ask(stored[:n], directions, optuna.samplers.TPESampler(multivariate=True, seed=0))
-        ours = _ask(stored[:n], directions, build_sampler(spec.sampler, 0))
+        ours = _ask(stored[:n], directions, build_sampler(load_study("final").sampler, 0))
         assert theirs() == ours(), "the two samplers disagree"
         times: dict[str, list[float]] = {"optuna": [], "ours": []}
         for _ in range(args.calls):

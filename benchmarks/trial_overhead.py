@@ -22,13 +22,17 @@ import tempfile
 import uuid
 from pathlib import Path
 
-from tuning import load_study, run_study
+from tuning import StudySpec, load_study, run_study
+
+
+def near_free(name: str) -> StudySpec:
+    """The final study with `iterations: 2`: 180 runs of 2 steps, a near-free objective."""
+    spec = load_study("final")
+    return dataclasses.replace(spec, name=name, suite=dataclasses.replace(spec.suite, iterations=2))
 
 
 def measure(storage: str, trials: int) -> dict[str, float]:
-    spec = load_study("final")
-    spec = dataclasses.replace(spec, name=f"overhead-{uuid.uuid4().hex[:8]}",
-                               suite=dataclasses.replace(spec.suite, iterations=2))
+    spec = near_free(f"overhead-{uuid.uuid4().hex[:8]}")
     try:
         result = run_study(spec, storage_url=storage, trials=trials)
     finally:

@@ -53,9 +53,11 @@ class BulkRDBStorage(RDBStorage):
 
     def _insert(self, session: Any, study_id: int, template: FrozenTrial) -> FrozenTrial:
         tables = _rows(template)  # encoded before the lock: other hosts wait only for the SQL
+        encoded = {r["param_name"]: r["distribution_json"]
+                   for r in dict(tables)[models.TrialParamModel]}
         # The lock Optuna takes: numbers are counted, so trials of a study are made one at a time.
         models.StudyModel.find_or_raise_by_id(study_id, session, for_update=True)
-        self._check_distributions(session, study_id, template)
+        self._check_distributions(session, study_id, template, encoded)
         row = models.TrialModel(study_id=study_id, number=None, state=template.state,
                                 datetime_start=template.datetime_start,
                                 datetime_complete=template.datetime_complete)
@@ -79,12 +81,14 @@ class BulkRDBStorage(RDBStorage):
         frozen.datetime_start = row.datetime_start
         return frozen
 
-    def _check_distributions(self, session: Any, study_id: int, template: FrozenTrial) -> None:
+    def _check_distributions(self, session: Any, study_id: int, template: FrozenTrial,
+                             encoded: dict[str, str]) -> None:
         """Optuna's compatibility check of each parameter with the study's record of it, once per
         parameter and process after a stored record has passed it (until then a rolled-back
-        first write would leave nothing to have checked against)."""
+        first write would leave nothing to have checked against); `encoded`: each parameter's
+        distribution as the JSON its row stores."""
         for name, dist in template.distributions.items():
-            as_json = distributions.distribution_to_json(dist)
+            as_json = encoded[name]
             if self._checked.get((study_id, name)) == as_json:
                 continue
             earlier = session.scalar(
