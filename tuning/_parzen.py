@@ -8,6 +8,8 @@ dominate its ask on a long study, and both are rewritten here to give the same f
   the same `math.erf`/`math.erfc`/`math.log` calls and the same arithmetic mapped over the array
   (`np.frompyfunc`), so every value is the one Optuna computes. Sampling (the inverse CDF's Newton
   steps) spends most of its time there.
+- the kernels' widths: Optuna sorts each parameter's observations and then argsorts the sort
+  order to undo it; here the widths are put back by index (the same permutation, one sort less).
 - `log_pdf` of the continuous parameters runs each of Optuna's element-wise steps as its own pass
   over a (candidates × trials × parameters) array and selects the result with `np.select`; here
   the same operations, in the same order, run in place on one C-ordered array, so the sum over
@@ -23,9 +25,20 @@ from typing import Any
 
 import numpy as np
 from numba import njit
+from optuna.distributions import FloatDistribution, IntDistribution
 from optuna.samplers._tpe import _truncnorm
+from optuna.samplers._tpe.parzen_estimator import (
+    EPS,
+    _ParzenEstimator,
+    _ParzenEstimatorParameters,
+)
 from optuna.samplers._tpe.probability_distributions import (
     _BatchedCategoricalDistributions,
+    _BatchedDiscreteTruncLogNormDistributions,
+    _BatchedDiscreteTruncNormDistributions,
+    _BatchedDistributions,
+    _BatchedTruncLogNormDistributions,
+    _BatchedTruncNormDistributions,
     _MixtureOfProductDistribution,
     _unique_inverse_2d,
 )
@@ -291,3 +304,52 @@ def log_pdf(mixture: _MixtureOfProductDistribution, x: np.ndarray) -> np.ndarray
     max_[np.isneginf(max_)] = 0  # avoids (-inf) - (-inf) where the density is zero
     with np.errstate(divide="ignore"):
         return np.log(np.exp(weighted - max_[:, None]).sum(axis=1)) + max_
+
+
+class ParzenEstimator(_ParzenEstimator):
+    """Optuna's `_ParzenEstimator`, its numerical kernels' widths unsorted by index."""
+
+    def _calculate_numerical_distributions(
+            self, observations: np.ndarray, search_space: FloatDistribution | IntDistribution,
+            parameters: _ParzenEstimatorParameters) -> _BatchedDistributions:
+        # Optuna's (5.x), with `compute_sigmas` as `_sigmas`.
+        low, high = search_space.low, search_space.high
+        if search_space.step is not None:
+            low -= search_space.step / 2
+            high += search_space.step / 2
+        if search_space.log:
+            observations = np.log(observations)
+            low, high = np.log(low), np.log(high)
+        mus = np.concatenate([observations, [0.5 * (low + high)]])
+        sigmas = np.concatenate([_sigmas(observations, low, high, parameters), [high - low]])
+        if search_space.step is None:
+            continuous = (_BatchedTruncLogNormDistributions if search_space.log
+                          else _BatchedTruncNormDistributions)
+            return continuous(mus, sigmas, search_space.low, search_space.high)
+        discrete = (_BatchedDiscreteTruncLogNormDistributions if search_space.log
+                    else _BatchedDiscreteTruncNormDistributions)
+        return discrete(mus, sigmas, search_space.low, search_space.high, search_space.step)
+
+
+def _sigmas(mus: np.ndarray, low: float, high: float,
+            parameters: _ParzenEstimatorParameters) -> np.ndarray:
+    """Optuna's `compute_sigmas`: each kernel's width, the larger gap to its sorted neighbours
+    (the range's ends included), clipped."""
+    sorted_indices = np.argsort(mus)  # Optuna's sort: ties keep its order
+    with_ends = np.empty(len(mus) + 2, dtype=float)
+    with_ends[0] = low
+    with_ends[1:-1] = mus[sorted_indices]
+    with_ends[-1] = high
+    sorted_sigmas = np.maximum(with_ends[1:-1] - with_ends[0:-2], with_ends[2:] - with_ends[1:-1])
+    if not parameters.consider_endpoints and with_ends.shape[0] >= 4:
+        sorted_sigmas[0] = with_ends[2] - with_ends[1]
+        sorted_sigmas[-1] = with_ends[-2] - with_ends[-3]
+    sigmas = np.empty_like(sorted_sigmas)
+    sigmas[sorted_indices] = sorted_sigmas  # Optuna: sorted_sigmas[np.argsort(sorted_indices)]
+    maxsigma = high - low
+    if parameters.consider_magic_clip:
+        n_kernels = len(mus) + 1  # Optuna's: +1 for the prior
+        minsigma = (high - low) / min(100.0, (1.0 + n_kernels))
+    else:
+        minsigma = EPS
+    return np.asarray(np.clip(sigmas, minsigma, maxsigma))

@@ -3,9 +3,10 @@
 On each ask `optuna.samplers.TPESampler` converts the parameters of every finished trial to its
 internal representation and parses every trial's constraints from its system attrs: pure-Python
 work that grows with the study. A finished trial never changes, so this subclass keeps both per
-trial (the parameters as rows of one array), and computes the Parzen estimators' samples and
-log-densities with `tuning._parzen`, which gives Optuna's floats in fewer passes; otherwise it
-runs Optuna's own code. It samples exactly what Optuna's sampler samples (tested against it,
+trial (the parameters as rows of one array), ranks two objectives' trials with one sort where
+Optuna peels one Pareto front at a time over the whole study, and builds the Parzen estimators
+and computes their samples and log-densities with `tuning._parzen`, which gives Optuna's floats
+in fewer passes; otherwise it runs Optuna's own code. It samples exactly what Optuna's sampler samples (tested against it,
 `tests/tuning/test_speedups.py`): it overrides private methods of Optuna 5, which that test
 guards.
 """
@@ -17,6 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import optuna
+from numba import njit
 from optuna.distributions import BaseDistribution, CategoricalDistribution
 from optuna.samplers._tpe import sampler as _optuna_tpe
 from optuna.samplers._tpe.parzen_estimator import _ParzenEstimator
@@ -71,6 +73,7 @@ class TPESampler(optuna.samplers.TPESampler):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
+        self._parzen_estimator_cls = _parzen.ParzenEstimator
         self._tables: dict[tuple[tuple[str, BaseDistribution], ...], _Table] = {}
         self._infeasibility: dict[int, float] = {}
         self._values: _Table | None = None  # complete trials' objective values
@@ -213,7 +216,7 @@ class TPESampler(optuna.samplers.TPESampler):
             rows.append(row)
         lvals = self._values.take(rows, [])
         lvals *= [-1.0 if d == StudyDirection.MAXIMIZE else 1.0 for d in study.directions]
-        ranks = _fast_non_domination_rank(lvals, n_below=n_below)
+        ranks = nondomination_rank(lvals, n_below)
         rank_values, rank_counts = np.unique(ranks, return_counts=True)
         last_rank = int(np.max(rank_values[np.cumsum(rank_counts) <= n_below], initial=-1))
         indices = np.arange(len(trials))
@@ -229,3 +232,52 @@ class TPESampler(optuna.samplers.TPESampler):
         flags = is_below.tolist()
         return ([t for t, b in zip(trials, flags, strict=True) if b],
                 [t for t, b in zip(trials, flags, strict=True) if not b])
+
+
+def nondomination_rank(lvals: np.ndarray, n_below: int) -> np.ndarray:
+    """Optuna's `_fast_non_domination_rank(lvals, n_below=n_below)` (no penalty, `n_below` ≥ 1):
+    each row's Pareto rank, ranks past the one that reaches `n_below` rows cut to one worse.
+
+    Optuna peels one front at a time, each pass over the whole study; with two objectives one
+    sort and one pass give the same ranks (`_ranks_2d`). Other shapes, and NaN, go to Optuna.
+    """
+    if lvals.ndim != 2 or lvals.shape[1] != 2 or len(lvals) == 0 or np.isnan(lvals).any():
+        return _fast_non_domination_rank(lvals, n_below=n_below)
+    order = np.lexsort((lvals[:, 1], lvals[:, 0]))
+    return _ranks_2d(lvals[order, 0], lvals[order, 1], order, n_below)
+
+
+@njit(cache=True)
+def _ranks_2d(x, y, order, n_below):  # type: ignore[no-untyped-def]
+    """Ranks of lexsorted points (x, y): a point is dominated by any earlier one, not equal to
+    it, with y no greater; its rank is one more than its dominators' highest, found by binary
+    search over the least y of each rank so far (non-decreasing with the rank)."""
+    n = len(x)
+    ranks = np.empty(n, np.int64)
+    least_y = np.empty(n)
+    per_rank = np.zeros(n + 1, np.int64)  # distinct points of each rank
+    n_ranks = 0
+    for i in range(n):
+        if i > 0 and x[i] == x[i - 1] and y[i] == y[i - 1]:
+            ranks[i] = ranks[i - 1]  # a duplicate shares its twin's rank
+            continue
+        lo, hi = 0, n_ranks
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if least_y[mid] <= y[i]:
+                lo = mid + 1
+            else:
+                hi = mid
+        ranks[i] = lo
+        least_y[lo] = y[i]
+        n_ranks = max(n_ranks, lo + 1)
+        per_rank[lo] += 1
+    n_below = min(n_below, per_rank.sum())  # Optuna's peeling stops once n_below are ranked
+    cut, ranked = 0, 0
+    while ranked < n_below:
+        ranked += per_rank[cut]
+        cut += 1
+    out = np.empty(n, np.int64)
+    for i in range(n):
+        out[order[i]] = min(ranks[i], cut)
+    return out

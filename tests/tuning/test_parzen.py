@@ -48,17 +48,32 @@ SPACE = {"x": FloatDistribution(-3, 3), "lr": FloatDistribution(1e-4, 1.0, log=T
          "y": FloatDistribution(0, 10), "z": FloatDistribution(-1, 1)}
 
 
-def _estimator(n: int, seed: int, multivariate: bool) -> _ParzenEstimator:
-    """Optuna's estimator over `n` random observations of every kind of parameter."""
+def _estimator(n: int, seed: int, multivariate: bool, cls: type = _ParzenEstimator,
+               endpoints: bool = False, clip: bool = True) -> _ParzenEstimator:
+    """Optuna's estimator (or `cls`) over `n` random observations of every kind of parameter,
+    many of them tied."""
     rng = np.random.default_rng(seed)
     obs = {"x": rng.uniform(-3, 3, n), "lr": np.exp(rng.uniform(np.log(1e-4), 0, n)),
            "k": rng.choice([1, 3, 5, 7, 9], n).astype(float),
            "n": rng.integers(1, 65, n).astype(float), "q": rng.integers(0, 11, n) / 10,
            "c": rng.integers(0, 3, n), "y": rng.uniform(0, 10, n), "z": rng.choice([-1, 1.0], n)}
-    params = _ParzenEstimatorParameters(prior_weight=1.0, consider_magic_clip=True,
-                                        consider_endpoints=False, weights=default_weights,
+    params = _ParzenEstimatorParameters(prior_weight=1.0, consider_magic_clip=clip,
+                                        consider_endpoints=endpoints, weights=default_weights,
                                         multivariate=multivariate)
-    return _ParzenEstimator(obs, SPACE, params)
+    return cls(obs, SPACE, params)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3, 60, 400])
+@pytest.mark.parametrize(("endpoints", "clip"), [(False, True), (True, False), (True, True)])
+def test_the_estimators_kernels_are_optunas(n, endpoints, clip):
+    ours, optunas = (_estimator(n, seed=n, multivariate=True, cls=cls, endpoints=endpoints,
+                                clip=clip)._mixture_distribution
+                     for cls in (_parzen.ParzenEstimator, _ParzenEstimator))
+    np.testing.assert_array_equal(ours.weights, optunas.weights)
+    for mine, theirs in zip(ours.distributions, optunas.distributions, strict=True):
+        assert type(mine) is type(theirs)
+        for field in theirs._fields:
+            np.testing.assert_array_equal(getattr(mine, field), getattr(theirs, field))
 
 
 @pytest.mark.parametrize("compiled_from", [0, 10**12], ids=["compiled", "numpy"])

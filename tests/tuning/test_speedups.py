@@ -20,11 +20,12 @@ import pytest
 from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution
 from optuna.storages import RDBStorage
 from optuna.study import StudyDirection
+from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen
 from tuning._rdb import BulkRDBStorage
-from tuning._tpe import TPESampler
+from tuning._tpe import TPESampler, nondomination_rank
 
 
 def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) -> list[dict]:
@@ -65,6 +66,30 @@ def test_the_cached_tpe_samples_exactly_what_optunas_tpe_samples(directions, com
     optunas = _drive(optuna.samplers.TPESampler(multivariate=True, seed=3, n_startup_trials=5),
                      directions, 120)
     assert ours == optunas
+
+
+def _points(kind: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    if kind == 0:  # ties in each objective and duplicated points
+        return rng.integers(0, 5, size=(n, 2)).astype(float)
+    if kind == 1:  # a long front: nearly every point on it
+        x = rng.normal(size=n)
+        return np.column_stack([x, -x + 0.01 * rng.normal(size=n)])
+    v = np.round(rng.normal(size=(n, 2)), 1)  # zeros of both signs, infinities
+    v[rng.random(n) < 0.2] = 0.0
+    v[rng.random(n) < 0.1] *= -1
+    v[rng.random(n) < 0.05, 0] = np.inf
+    return v
+
+
+@pytest.mark.parametrize("kind", [0, 1, 2])
+def test_the_two_objective_rank_is_optunas(kind):
+    rng = np.random.default_rng(kind)
+    for _ in range(300):
+        lvals = _points(kind, int(rng.integers(1, 200)), rng)
+        for n_below in {1, 2, int(rng.integers(1, len(lvals) + 1)), len(lvals), len(lvals) + 3}:
+            ours = nondomination_rank(lvals, n_below)
+            assert ours.dtype == np.int64
+            np.testing.assert_array_equal(ours, _fast_non_domination_rank(lvals, n_below=n_below))
 
 
 def test_the_cached_tpe_follows_a_search_space_that_changes():
