@@ -8,6 +8,9 @@ dominate its ask on a long study, and both are rewritten here to give the same f
   the same `math.erf`/`math.erfc`/`math.log` calls and the same arithmetic mapped over the array
   (`np.frompyfunc`), so every value is the one Optuna computes. Sampling (the inverse CDF's Newton
   steps) spends most of its time there.
+- the Gaussian mass of a kernel that straddles 0 uses Optuna's erf, which for 2,000 values or
+  more evaluates FreeBSD's polynomials with a NumPy pass per bin and coefficient; here one
+  compiled pass computes the same products and sums, NumPy the same exponentials.
 - the kernels' widths: Optuna sorts each parameter's observations and then argsorts the sort
   order to undo it; here the widths are put back by index (the same permutation, one sort less).
 - `log_pdf` of the continuous parameters runs each of Optuna's element-wise steps as its own pass
@@ -26,6 +29,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 from optuna.distributions import FloatDistribution, IntDistribution
+from optuna.samplers._tpe import _erf as _optuna_erf
 from optuna.samplers._tpe import _truncnorm
 from optuna.samplers._tpe.parzen_estimator import (
     EPS,
@@ -82,6 +86,80 @@ def log_ndtr(a: np.ndarray) -> np.ndarray:
     return out
 
 
+_ERF_COEFFICIENTS = tuple(np.asarray(p.coef, dtype=float) for p in (
+    _optuna_erf.pp, _optuna_erf.qq, _optuna_erf.pa, _optuna_erf.qa, _optuna_erf.ra,
+    _optuna_erf.sa, _optuna_erf.rb, _optuna_erf.sb))
+_ERF_TINY, _ERF_SMALL, _ERF_ONE, _ERF_MEDIUM = 2**-28, 0.84375, 1.25, 1 / 0.35  # Optuna's bins
+_ERX, _ONE_PLUS_EFX = _optuna_erf.erx, 1 + _optuna_erf.efx
+
+
+def erf(x: np.ndarray) -> np.ndarray:
+    """Optuna's `_erf.erf`: `math.erf` for fewer than 2,000 values, else its polynomials."""
+    if x.size < 2000:
+        return _floats(_erf(x)).reshape(x.shape)
+    flat = x.ravel()
+    out, exponent, tail = _erf_polynomials(np.abs(flat), *_ERF_COEFFICIENTS)
+    return _erf_signed(flat, out, np.exp(exponent), tail).reshape(x.shape)  # NumPy's exp
+
+
+@njit(cache=True)
+def _horner(c, x):  # type: ignore[no-untyped-def]
+    """NumPy's `polyval(x, c)`: c[-1] + x*0, then c[i] + r*x down to c[0]."""
+    r = c[-1]
+    for i in range(len(c) - 2, -1, -1):
+        r = c[i] + r * x
+    return r
+
+
+@njit(cache=True)
+def _erf_polynomials(a, pp, qq, pa, qa, ra, sa, rb, sb):  # type: ignore[no-untyped-def]
+    """Optuna's `_erf_right_non_big` for a ≥ 0 (and its 1 at 6 or more, NaN for NaN); for the
+    two tail bins the exponent whose exp it needs, flagged in `tail`."""
+    out = np.empty_like(a)
+    exponent = np.zeros_like(a)
+    tail = np.zeros(a.shape, dtype=np.bool_)
+    for i in range(len(a)):
+        x = a[i]
+        if np.isnan(x):
+            out[i] = np.nan
+        elif x >= 6:
+            out[i] = 1.0
+        elif x < _ERF_TINY:
+            out[i] = _ONE_PLUS_EFX * x
+        elif x < _ERF_SMALL:
+            z = x * x
+            out[i] = x * (1 + _horner(pp, z) / _horner(qq, z))
+        elif x < _ERF_ONE:
+            s = x - 1
+            out[i] = _ERX + _horner(pa, s) / _horner(qa, s)
+        else:
+            z = x * x
+            s = 1 / z
+            if x < _ERF_MEDIUM:
+                r = _horner(ra, s) / _horner(sa, s)
+            else:
+                r = _horner(rb, s) / _horner(sb, s)
+            exponent[i] = -z - 0.5625 + r
+            tail[i] = True
+    return out, exponent, tail
+
+
+@njit(cache=True)
+def _erf_signed(x, out, exp, tail):  # type: ignore[no-untyped-def]
+    """Optuna's tail bins `1 - exp / a` and its `np.sign(x) * out`."""
+    result = np.empty_like(x)
+    for i in range(len(x)):
+        v = 1 - exp[i] / abs(x[i]) if tail[i] else out[i]
+        sign = 1.0 if x[i] > 0 else (-1.0 if x[i] < 0 else (0.0 if x[i] == 0 else x[i]))
+        result[i] = sign * v
+    return result
+
+
+def _ndtr(a: np.ndarray) -> np.ndarray:
+    """Optuna's `_truncnorm._ndtr` on `erf`."""
+    return 0.5 + 0.5 * erf(a / 2**0.5)
+
+
 def log_gauss_mass(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Optuna's `_truncnorm._log_gauss_mass`: log of the standard normal mass in [a, b]."""
     case_left = b <= 0
@@ -97,8 +175,7 @@ def log_gauss_mass(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if (a_right := a[case_right]).size:
         out[case_right] = mass_left(-b[case_right], -a_right)
     if (a_central := a[case_central]).size:
-        out[case_central] = np.log1p(-_truncnorm._ndtr(a_central)
-                                     - _truncnorm._ndtr(-b[case_central]))
+        out[case_central] = np.log1p(-_ndtr(a_central) - _ndtr(-b[case_central]))
     return np.real(out)
 
 

@@ -6,9 +6,9 @@ work that grows with the study. A finished trial never changes, so this subclass
 trial (the parameters as rows of one array), ranks two objectives' trials with one sort where
 Optuna peels one Pareto front at a time over the whole study, and builds the Parzen estimators
 and computes their samples and log-densities with `tuning._parzen`, which gives Optuna's floats
-in fewer passes; otherwise it runs Optuna's own code. It samples exactly what Optuna's sampler samples (tested against it,
-`tests/tuning/test_speedups.py`): it overrides private methods of Optuna 5, which that test
-guards.
+in fewer passes; otherwise it runs Optuna's own code. It samples exactly what Optuna's sampler
+samples (tested against it, `tests/tuning/test_speedups.py`): it overrides private methods of
+Optuna 5, which that test guards.
 """
 
 from __future__ import annotations

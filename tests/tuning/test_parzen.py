@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from optuna.distributions import CategoricalDistribution, FloatDistribution, IntDistribution
-from optuna.samplers._tpe import _truncnorm
+from optuna.samplers._tpe import _erf, _truncnorm
 from optuna.samplers._tpe.parzen_estimator import _ParzenEstimator, _ParzenEstimatorParameters
 from optuna.samplers._tpe.probability_distributions import (
     _BatchedTruncNormDistributions,
@@ -24,12 +24,23 @@ def test_log_ndtr_is_optunas():
     np.testing.assert_array_equal(_parzen.log_ndtr(a), _truncnorm._log_ndtr(a))
 
 
+@pytest.mark.parametrize("size", [1999, 2000, 60_000])
+def test_erf_is_optunas_on_both_paths(size):
+    edges = np.array([2**-28, 0.84375, 1.25, 1 / 0.35, 6.0])  # its bins' bounds, and beside them
+    around = np.concatenate([edges, np.nextafter(edges, 0), np.nextafter(edges, 7)])
+    x = np.random.default_rng(size).normal(0, 2.5, size)
+    x[:len(SPECIAL) + 2 * around.size] = np.concatenate([SPECIAL, around, -around])
+    for shaped in (x, x.reshape(-1, 2) if size % 2 == 0 else x[None, :]):
+        np.testing.assert_array_equal(_parzen.erf(shaped), _erf.erf(shaped))
+
+
 def test_log_gauss_mass_is_optunas_in_every_case():
     rng = np.random.default_rng(1)
     a = rng.normal(0, 8, 20_000)
     b = a + rng.exponential(3, a.size)
     b[::97] = a[::97]  # an empty interval
-    assert (b <= 0).any() and (a > 0).any() and ((a <= 0) & (b > 0)).any()
+    assert (b <= 0).any() and (a > 0).any()
+    assert ((a <= 0) & (b > 0)).sum() >= 2000  # enough for the polynomial path of Optuna's erf
     np.testing.assert_array_equal(_parzen.log_gauss_mass(a, b), _truncnorm._log_gauss_mass(a, b))
 
 
