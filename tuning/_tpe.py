@@ -13,7 +13,9 @@ Optuna 5, which that test guards.
 
 from __future__ import annotations
 
+import math
 import operator
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -28,111 +30,90 @@ from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen
 
-_NUMBER = operator.attrgetter("_number")  # `FrozenTrial.number` without the property call
-_Row = tuple[float, ...] | None  # a trial's internal values, None if it lacks a parameter
+_Space = tuple[tuple[str, BaseDistribution], ...]
+
+# What a trial is to the split (Optuna's `_split_trials`); OTHER: a state TPE does not read.
+COMPLETE, PRUNED, INFEASIBLE, RUNNING, OTHER = range(5)
 
 
 class _Table:
-    """Floats kept per finished trial, one row each: its parameters' internal values (one table
-    per search space) or its objective values."""
+    """Rows of floats, one per trial of the ledger (or of an ask's tail), appended in order."""
 
     def __init__(self, width: int) -> None:
         self.rows = np.empty((64, width))
         self.size = 0
-        self.at: dict[int, int | None] = {}  # trial id -> its row (None: no row, lacks a value)
 
-    def add(self, trial_id: int, row: _Row) -> int | None:
-        if row is None:
-            self.at[trial_id] = None
-            return None
+    def add(self, row: tuple[float, ...] | list[float]) -> None:
         if self.size == len(self.rows):
             self.rows = np.concatenate([self.rows, np.empty_like(self.rows)])
         self.rows[self.size] = row
-        self.at[trial_id] = self.size
         self.size += 1
-        return self.size - 1
 
-    def take(self, picks: list[int], extra: list[tuple[float, ...]]) -> np.ndarray:
-        """Rows `picks` in order; a negative pick -1-j is row j of `extra`."""
+    def with_rows(self, extra: Sequence[tuple[float, ...]]) -> np.ndarray:
+        """The rows, then `extra`'s."""
         if not extra:
-            return self.rows[np.asarray(picks, dtype=np.intp)]
-        rows = np.concatenate([self.rows[:self.size], np.array(extra, dtype=float)])
-        index = np.asarray(picks, dtype=np.intp)
-        return rows[np.where(index < 0, self.size - 1 - index, index)]
+            return self.rows[:self.size]
+        return np.concatenate([self.rows[:self.size], np.array(extra, dtype=float)])
 
 
-class _Groups(NamedTuple):
-    complete: list[FrozenTrial]
-    pruned: list[FrozenTrial]
-    running: list[FrozenTrial]
-    infeasible: list[FrozenTrial]
+class _Ledger:
+    """A study's trials up to its first unfinished one, sorted out once: a finished trial never
+    changes, so each ask reads only the trials after them (its "tail") from the study."""
+
+    def __init__(self, n_objectives: int) -> None:
+        self.trials: list[FrozenTrial] = []
+        self.facts = _Table(2)  # kind, infeasibility score (Optuna's, > 0: infeasible)
+        self.values = _Table(n_objectives)  # a complete feasible trial's values, else NaN
+        self.params: dict[_Space, _Table] = {}  # internal values and 1 (0: lacks one)
+        self.nan = (math.nan,) * n_objectives
+
+
+class _View(NamedTuple):
+    """One ask's trials: the ledger's, then the tail's (in number order, the asking one left
+    out); arrays over both, indexed by position."""
+    settled: list[FrozenTrial]  # the ledger's trials: positions below len(settled)
+    tail: list[FrozenTrial]
+    kinds: np.ndarray
+    scores: np.ndarray
+    values: np.ndarray
+
+    def trial(self, position: int) -> FrozenTrial:
+        n = len(self.settled)
+        return self.settled[position] if position < n else self.tail[position - n]
 
 
 class TPESampler(optuna.samplers.TPESampler):
-    """`optuna.samplers.TPESampler` with per-trial results remembered (same arguments)."""
+    """`optuna.samplers.TPESampler` with finished trials sorted out once (same arguments)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._parzen_estimator_cls = _parzen.ParzenEstimator
-        self._tables: dict[tuple[tuple[str, BaseDistribution], ...], _Table] = {}
-        self._infeasibility: dict[int, float] = {}
-        self._values: _Table | None = None  # complete trials' objective values
+        self._ledger: _Ledger | None = None
 
-    def _get_internal_repr(self, trials: list[FrozenTrial],
-                           search_space: dict[str, BaseDistribution],
-                           study: Study) -> dict[str, np.ndarray]:
-        table = self._tables.get(key := tuple(search_space.items()))
-        if table is None:
-            table = self._tables[key] = _Table(len(search_space))
-        in_flight: list[tuple[float, ...]] = []  # their parameters may still grow: not kept
-        picks = []
-        for trial in trials:
-            if (state := trial.state) is TrialState.RUNNING or state is TrialState.WAITING:
-                if (row := self._row(trial, search_space, study)) is not None:
-                    picks.append(-1 - len(in_flight))
-                    in_flight.append(row)
-                continue
-            if (trial_id := trial._trial_id) in table.at:  # noqa: SLF001
-                at = table.at[trial_id]
-            else:
-                at = table.add(trial_id, self._row(trial, search_space, study))
-            if at is not None:
-                picks.append(at)
-        values = table.take(picks, in_flight)
-        # Optuna's columns are np.asarray of the values: int64 for a categorical's indices.
-        return {name: (values[:, i].astype(np.int64)
-                       if picks and isinstance(dist, CategoricalDistribution) else values[:, i])
-                for i, (name, dist) in enumerate(search_space.items())}
-
-    def _row(self, trial: FrozenTrial, search_space: dict[str, BaseDistribution],
-             study: Study) -> _Row:
-        params = self._get_params(trial, study)
-        if not search_space.keys() <= params.keys():
-            return None
-        return tuple(dist.to_internal_repr(params[name]) for name, dist in search_space.items())
+    def _sample_relative(self, study: Study, trial: FrozenTrial,
+                         search_space: dict[str, BaseDistribution]) -> dict[str, Any]:
+        # Optuna's, with its count of finished trials from the ledger.
+        if search_space == {}:
+            return {}
+        view = self._view(study, trial)
+        if np.count_nonzero(view.kinds <= INFEASIBLE) < self._n_startup_trials:
+            return {}
+        return self._sample(study, trial, search_space, view)
 
     def _sample(self, study: Study, trial: FrozenTrial,
-                search_space: dict[str, BaseDistribution]) -> dict[str, Any]:
-        # Optuna's `TPESampler._sample` (5.x), with its `_split_trials` in `_sort_out` and `_split`.
-        if self._constant_liar:
-            states = [TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING]
-        else:
-            states = [TrialState.COMPLETE, TrialState.PRUNED]
-        trials = study._get_trials(deepcopy=False, states=states,  # noqa: SLF001
-                                   use_cache=not self._constant_liar)
-        if self._constant_liar:
-            me = trial.number
-            trials = [t for t in trials if t._number != me]  # noqa: SLF001
+                search_space: dict[str, BaseDistribution],
+                view: _View | None = None) -> dict[str, Any]:
+        # Optuna's `TPESampler._sample` (5.x) on positions of the view, not lists of trials.
+        view = self._view(study, trial) if view is None else view
         if self._gamma is None:
             self._gamma = (_optuna_tpe.default_gamma if len(study.directions) <= 1
                            else _optuna_tpe.default_gamma_multiobjective)
-        groups = self._sort_out(trials)
-        n = len(trials) - len(groups.running)
-        below_trials, above_trials = self._split(study, groups, self._gamma(n))
-        mpe_below = self._build_parzen_estimator(study, search_space, below_trials,
-                                                 handle_below=True)
-        mpe_above = self._build_parzen_estimator(study, search_space, above_trials,
-                                                 handle_below=False)
+        n = int(np.count_nonzero(view.kinds <= INFEASIBLE))  # Optuna's: not RUNNING
+        below, above = self._split(study, view, self._gamma(n))
+        mpe_below = self._estimator(study, search_space, self._observations(
+            study, search_space, view, below), handle_below=True)
+        mpe_above = self._estimator(study, search_space, self._observations(
+            study, search_space, view, above), handle_below=False)
         samples_below = mpe_below._untransform(_parzen.sample(  # noqa: SLF001
             mpe_below._mixture_distribution, self._rng.rng, self._n_ei_candidates))  # noqa: SLF001
         acq_func_vals = self._compute_acquisition_func(samples_below, mpe_below, mpe_above)
@@ -148,90 +129,146 @@ class TPESampler(optuna.samplers.TPESampler):
         return (_parzen.log_pdf(mpe_below._mixture_distribution, x)  # noqa: SLF001
                 - _parzen.log_pdf(mpe_above._mixture_distribution, x))  # noqa: SLF001
 
-    def _infeasible_score(self, trial: FrozenTrial) -> float:
-        """Optuna's `_get_infeasible_trial_score`, remembered per finished trial."""
-        score = self._infeasibility.get(trial._trial_id)  # noqa: SLF001
-        if score is None:
-            score = _optuna_tpe._get_infeasible_trial_score(trial)  # noqa: SLF001
-            if trial.state.is_finished():
-                self._infeasibility[trial._trial_id] = score  # noqa: SLF001
-        return score
+    # ------------------------------------------------------------------------- the ledger
 
-    def _sort_out(self, trials: list[FrozenTrial]) -> _Groups:
-        """The trials as Optuna's `_split_trials` sorts them out first, the infeasibility scores
-        remembered; a pass over the whole study on every ask, so one dict lookup a trial."""
-        groups = _Groups([], [], [], [])
-        known = self._infeasibility
-        for t in trials:
-            if (state := t.state) is TrialState.RUNNING:
-                groups.running.append(t)
-                continue
-            if (score := known.get(t._trial_id)) is None:  # noqa: SLF001
-                score = self._infeasible_score(t)
-            if score > 0:
-                groups.infeasible.append(t)
-            elif state is TrialState.COMPLETE:
-                groups.complete.append(t)
-            else:
-                groups.pruned.append(t)
-        return groups
+    def _view(self, study: Study, me: FrozenTrial) -> _View:
+        """The study's trials as the split reads them (Optuna's COMPLETE, PRUNED and RUNNING
+        ones but `me`), the ledger brought up to date first."""
+        # Optuna reads the study afresh for the constant liar (other threads' running trials).
+        trials = study._get_trials(deepcopy=False,  # noqa: SLF001
+                                   use_cache=not self._constant_liar)
+        ledger = self._ledger
+        if (ledger is None or len(trials) < len(ledger.trials)
+                or not all(map(operator.is_, trials, ledger.trials))):  # another study
+            ledger = self._ledger = _Ledger(len(study.directions))
+        settled = len(ledger.trials)
+        while settled < len(trials) and trials[settled].state.is_finished():
+            self._settle(ledger, trials[settled], study)
+            settled += 1
+        tail = [t for t in trials[settled:] if t._number != me._number]  # noqa: SLF001
+        facts = [self._facts(t) for t in tail]
+        values = [tuple(t.values) if kind == COMPLETE else ledger.nan
+                  for t, (kind, _) in zip(tail, facts, strict=True)]
+        all_facts = ledger.facts.with_rows(facts)
+        return _View(ledger.trials, tail, all_facts[:, 0], all_facts[:, 1],
+                     ledger.values.with_rows(values))
 
-    def _split(self, study: Study, groups: _Groups,
-               n_below: int) -> tuple[list[FrozenTrial], list[FrozenTrial]]:
-        """The rest of Optuna's `_split_trials` (5.x): `n_below` trials below, the rest above."""
-        complete, pruned, running, infeasible = groups
+    def _settle(self, ledger: _Ledger, trial: FrozenTrial, study: Study) -> None:
+        ledger.trials.append(trial)
+        kind, score = self._facts(trial)
+        ledger.facts.add((kind, score))
+        ledger.values.add(tuple(trial.values) if kind == COMPLETE else ledger.nan)
+        for space, table in ledger.params.items():
+            table.add(self._row(trial, dict(space), study))
+
+    @staticmethod
+    def _facts(trial: FrozenTrial) -> tuple[int, float]:
+        """Its kind and Optuna's infeasibility score, sorted out as `_split_trials` does."""
+        state = trial.state
+        if state is TrialState.RUNNING:  # its constraints are not set yet
+            return RUNNING, 0.0
+        if state is not TrialState.COMPLETE and state is not TrialState.PRUNED:
+            return OTHER, 0.0
+        score = _optuna_tpe._get_infeasible_trial_score(trial)  # noqa: SLF001
+        if score > 0:
+            return INFEASIBLE, score
+        return (COMPLETE if state is TrialState.COMPLETE else PRUNED), score
+
+    def _row(self, trial: FrozenTrial, search_space: dict[str, BaseDistribution],
+             study: Study) -> tuple[float, ...]:
+        """Its internal values and a 1, or NaNs and a 0 if it lacks one (Optuna's
+        `_get_internal_repr` skips such a trial)."""
+        params = self._get_params(trial, study)
+        if not search_space.keys() <= params.keys():
+            return (math.nan,) * len(search_space) + (0.0,)
+        return tuple(dist.to_internal_repr(params[name])
+                     for name, dist in search_space.items()) + (1.0,)
+
+    def _observations(self, study: Study, search_space: dict[str, BaseDistribution],
+                      view: _View, positions: np.ndarray) -> dict[str, np.ndarray]:
+        """Optuna's `_get_internal_repr` of the trials at `positions` (ascending)."""
+        assert self._ledger is not None
+        ledger = self._ledger
+        table = ledger.params.get(space := tuple(search_space.items()))
+        if table is None:
+            table = ledger.params[space] = _Table(len(search_space) + 1)
+            for t in ledger.trials:
+                table.add(self._row(t, search_space, study))
+        in_tail = positions >= (settled := len(view.settled))
+        rows = table.rows[positions[~in_tail]]
+        if in_tail.any():  # their parameters may still grow: read afresh
+            rows = np.concatenate([rows, np.array([
+                self._row(view.tail[p - settled], search_space, study)
+                for p in positions[in_tail]])])
+        rows = rows[rows[:, -1] == 1.0]
+        # Optuna's columns are np.asarray of the values: int64 for a categorical's indices.
+        return {name: (rows[:, i].astype(np.int64)
+                       if len(rows) and isinstance(dist, CategoricalDistribution) else rows[:, i])
+                for i, (name, dist) in enumerate(search_space.items())}
+
+    def _estimator(self, study: Study, search_space: dict[str, BaseDistribution],
+                   observations: dict[str, np.ndarray], handle_below: bool) -> _ParzenEstimator:
+        """Optuna's `_build_parzen_estimator` from the observations."""
+        if handle_below and study._is_multi_objective():  # noqa: SLF001
+            n_below = len(next(iter(observations.values()))) if observations else 0
+            return self._parzen_estimator_cls(observations, search_space,
+                                              self._parzen_estimator_parameters, np.ones(n_below))
+        return self._parzen_estimator_cls(observations, search_space,
+                                          self._parzen_estimator_parameters)
+
+    # ------------------------------------------------------------------------- the split
+
+    def _split(self, study: Study, view: _View,
+               n_below: int) -> tuple[np.ndarray, np.ndarray]:
+        """Optuna's `_split_trials` (5.x): positions of `n_below` trials below, the rest above,
+        each in number order."""
+        complete = np.flatnonzero(view.kinds == COMPLETE)
+        n_complete_below = min(n_below, len(complete))
+        values = view.values[complete]
         if len(study.directions) > 1:
-            below_complete, above_complete = self._split_multi_objective(complete, study, n_below)
-        else:
-            below_complete, above_complete = _optuna_tpe._split_complete_trials(  # noqa: SLF001
-                complete, study, n_below)
-        n_below = max(0, n_below - len(below_complete))
-        below_pruned, above_pruned = _optuna_tpe._split_pruned_trials(  # noqa: SLF001
-            pruned, study, n_below)
-        n_below = max(0, n_below - len(below_pruned))
-        infeasible.sort(key=self._infeasible_score)
-        n_infeasible = min(n_below, len(infeasible))
-        below = below_complete + below_pruned + infeasible[:n_infeasible]
-        above = above_complete + above_pruned + infeasible[n_infeasible:] + running
-        below.sort(key=_NUMBER)
-        above.sort(key=_NUMBER)
-        return below, above
+            is_below = _below_multi_objective(values, study, n_complete_below)
+        else:  # Optuna's `sorted` by value, reversed to maximise: both stable
+            column = values[:, 0] if study.direction == StudyDirection.MINIMIZE else -values[:, 0]
+            is_below = np.zeros(len(complete), dtype=bool)
+            is_below[np.argsort(column, kind="stable")[:n_complete_below]] = True
+        below, above = [complete[is_below]], [complete[~is_below]]
+        n_below = max(0, n_below - int(is_below.sum()))
+        if (pruned := np.flatnonzero(view.kinds == PRUNED).tolist()):
+            trials = [view.trial(p) for p in pruned]
+            at = {id(t): p for t, p in zip(trials, pruned, strict=True)}
+            below_pruned, above_pruned = _optuna_tpe._split_pruned_trials(  # noqa: SLF001
+                trials, study, n_below)
+            below.append(np.array([at[id(t)] for t in below_pruned], dtype=np.intp))
+            above.append(np.array([at[id(t)] for t in above_pruned], dtype=np.intp))
+            n_below = max(0, n_below - len(below_pruned))
+        infeasible = np.flatnonzero(view.kinds == INFEASIBLE)
+        infeasible = infeasible[np.argsort(view.scores[infeasible], kind="stable")]
+        below.append(infeasible[:n_below])
+        above += [infeasible[n_below:], np.flatnonzero(view.kinds == RUNNING)]
+        return np.sort(np.concatenate(below)), np.sort(np.concatenate(above))
 
-    def _split_multi_objective(self, trials: list[FrozenTrial], study: Study,
-                               n_below: int) -> tuple[list[FrozenTrial], list[FrozenTrial]]:
-        """Optuna's `_split_complete_trials_multi_objective` (5.x), each trial's values read
-        once."""
-        n_below = min(n_below, len(trials))
-        if n_below == 0:
-            return [], list(trials)
-        if n_below == len(trials):
-            return list(trials), []
-        if self._values is None:
-            self._values = _Table(len(study.directions))
-        rows = []
-        for t in trials:
-            if (row := self._values.at.get(t._trial_id)) is None:  # noqa: SLF001
-                row = self._values.add(t._trial_id, tuple(t.values))  # noqa: SLF001
-            assert row is not None  # a complete trial has its values
-            rows.append(row)
-        lvals = self._values.take(rows, [])
-        lvals *= [-1.0 if d == StudyDirection.MAXIMIZE else 1.0 for d in study.directions]
-        ranks = nondomination_rank(lvals, n_below)
-        rank_values, rank_counts = np.unique(ranks, return_counts=True)
-        last_rank = int(np.max(rank_values[np.cumsum(rank_counts) <= n_below], initial=-1))
-        indices = np.arange(len(trials))
-        indices_below = indices[ranks <= last_rank]
-        if indices_below.size < n_below:  # tie-break by hypervolume subset selection (HSSP)
-            tie = ranks == last_rank + 1
-            tie_lvals = lvals[tie]
-            indices_below = np.append(indices_below, _optuna_tpe._solve_hssp_with_cache(  # noqa: SLF001
-                tuple(tie_lvals.ravel()), tuple(indices[tie]), n_below - indices_below.size,
-                tuple(_optuna_tpe._get_reference_point(tie_lvals))))  # noqa: SLF001
-        is_below = np.zeros(len(trials), dtype=bool)
-        is_below[indices_below] = True
-        flags = is_below.tolist()
-        return ([t for t, b in zip(trials, flags, strict=True) if b],
-                [t for t, b in zip(trials, flags, strict=True) if not b])
+
+def _below_multi_objective(values: np.ndarray, study: Study, n_below: int) -> np.ndarray:
+    """Optuna's `_split_complete_trials_multi_objective` (5.x) as a mask of the trials below."""
+    is_below = np.zeros(len(values), dtype=bool)
+    if n_below == 0:
+        return is_below
+    if n_below == len(values):
+        return ~is_below
+    lvals = values * [-1.0 if d == StudyDirection.MAXIMIZE else 1.0 for d in study.directions]
+    ranks = nondomination_rank(lvals, n_below)
+    rank_values, rank_counts = np.unique(ranks, return_counts=True)
+    last_rank = int(np.max(rank_values[np.cumsum(rank_counts) <= n_below], initial=-1))
+    indices = np.arange(len(values))
+    indices_below = indices[ranks <= last_rank]
+    if indices_below.size < n_below:  # tie-break by hypervolume subset selection (HSSP)
+        tie = ranks == last_rank + 1
+        tie_lvals = lvals[tie]
+        indices_below = np.append(indices_below, _optuna_tpe._solve_hssp_with_cache(  # noqa: SLF001
+            tuple(tie_lvals.ravel()), tuple(indices[tie]), n_below - indices_below.size,
+            tuple(_optuna_tpe._get_reference_point(tie_lvals))))  # noqa: SLF001
+    is_below[indices_below] = True
+    return is_below
 
 
 def nondomination_rank(lvals: np.ndarray, n_below: int) -> np.ndarray:

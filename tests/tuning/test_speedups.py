@@ -29,8 +29,8 @@ from tuning._tpe import TPESampler, nondomination_rank
 
 
 def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) -> list[dict]:
-    """n trials of a study with every kind of parameter, a constraint, failures and trials left
-    running (the constant liar sees them); returns the sampled parameters."""
+    """n trials of a study with every kind of parameter, a constraint, failures, pruned trials
+    and trials left running (the constant liar sees them); returns the sampled parameters."""
     study = optuna.create_study(directions=directions, sampler=sampler)
     noise = np.random.default_rng(7)
     sampled, running = [], []
@@ -49,6 +49,11 @@ def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) 
             study.tell(trial, state=TrialState.FAIL)
             continue
         trial.set_constraint("limit", float(noise.normal() - 0.8))
+        if i % 17 == 3:  # pruned, at some step or before any (some infeasible too)
+            if i % 34 == 3 and len(directions) == 1:  # Optuna reports one objective only
+                trial.report(params["x"] + noise.normal(), step=int(noise.integers(1, 4)))
+            study.tell(trial, state=TrialState.PRUNED)
+            continue
         y = params["x"] ** 2 + math.log(params["lr"]) + params["k"] + (params["c"] == "b")
         values = [y + noise.normal(), -y + params["q"] + noise.normal()][:len(directions)]
         study.tell(trial, values)
@@ -90,6 +95,43 @@ def test_the_two_objective_rank_is_optunas(kind):
             ours = nondomination_rank(lvals, n_below)
             assert ours.dtype == np.int64
             np.testing.assert_array_equal(ours, _fast_non_domination_rank(lvals, n_below=n_below))
+
+
+@pytest.mark.parametrize("directions", [["maximize", "minimize"], ["minimize"], ["maximize"]])
+def test_the_split_puts_the_trials_where_optunas_split_does(directions):
+    """Few complete trials, many pruned and infeasible ones: every cut reaches all of them."""
+    rng = np.random.default_rng(len(directions))
+    study = optuna.create_study(directions=directions)
+    x = FloatDistribution(0, 1)
+    for i in range(200):
+        state = [TrialState.COMPLETE, TrialState.PRUNED, TrialState.FAIL, TrialState.RUNNING][
+            int(rng.choice(4, p=[0.3, 0.4, 0.1, 0.2]))]
+        steps = ({int(s): float(rng.integers(0, 3)) for s in rng.integers(0, 3, 2)}
+                 if state == TrialState.PRUNED and len(directions) == 1 and i % 3 else {})
+        study.add_trial(optuna.trial.create_trial(
+            state=state, params={"x": float(rng.random())}, distributions={"x": x},
+            values=(list(rng.integers(0, 4, len(directions)).astype(float))
+                    if state == TrialState.COMPLETE else None),
+            intermediate_values=steps,
+            system_attrs={"constraints:c": float(rng.choice([-1.0, 0.0, 0.5, 2.0]))}))
+    me = study.ask()._cached_frozen_trial  # noqa: SLF001
+    trials = [t for t in study.get_trials(states=(TrialState.COMPLETE, TrialState.PRUNED,
+                                                  TrialState.RUNNING)) if t.number != me.number]
+    sampler = TPESampler(multivariate=True)
+    view = sampler._view(study, me)
+    for n_below in range(len(trials) + 2):
+        theirs = optuna.samplers._tpe.sampler._split_trials(study, trials, n_below)
+        ours = sampler._split(study, view, n_below)
+        assert [[view.trial(p).number for p in side] for side in ours] == \
+            [[t.number for t in side] for side in theirs]
+
+
+def test_one_cached_tpe_on_two_studies_in_turn_samples_what_optunas_does():
+    def run(sampler):
+        return [_drive(sampler, ["maximize", "minimize"], n) for n in (30, 40, 30)]
+
+    assert run(TPESampler(multivariate=True, seed=5, n_startup_trials=5)) == \
+        run(optuna.samplers.TPESampler(multivariate=True, seed=5, n_startup_trials=5))
 
 
 def test_the_cached_tpe_follows_a_search_space_that_changes():
