@@ -7,7 +7,9 @@ after a host's first run), on a throw-away copy of the final study (deleted afte
 `gw-tune --study COPY --trials N --workers 2 --no-confirm --storage URL`. Printed: each
 command's exit code and wall time, the COMPLETE trials the study holds (exactly N is the
 target), its other trials (surplus ones, stored FAIL, come from the two finishing at once), and
-each session's sampler + storage overhead per trial.
+each session's sampler + storage overhead per trial, in wall time and in the parent's CPU time
+(the difference it spent waiting: for a core, which the 4 evaluators share here, for the
+study's row lock, for the database's round trips).
 A second round does the same with the near-free objective (`iterations: 2`, 5 × N trials).
 """
 
@@ -65,10 +67,12 @@ def two_hosts(pg: str, trials: int, iterations: int | None) -> dict[str, object]
         states = Counter(t.state.name for t in stored.trials)
         sessions = [v for k, v in sorted(stored.user_attrs.items()) if k.startswith("session:")]
         overheads = [s.get("overhead_ms_per_trial") for s in sessions]
+        cpu = [s.get("overhead_cpu_ms_per_trial") for s in sessions]
     finally:
         optuna.delete_study(study_name=name, storage=pg)
     return {"trials": trials, "iterations": iterations or "final", "hosts": hosts,
-            "states": dict(states), "overhead_ms_per_trial": overheads}
+            "states": dict(states), "overhead_ms_per_trial": overheads,
+            "overhead_cpu_ms_per_trial": cpu}
 
 
 def main() -> None:
@@ -86,7 +90,8 @@ def main() -> None:
     for r in rounds:
         print(f"T = {r['iterations']}, {r['trials']} trials: states {r['states']}; hosts "
               + "; ".join(f"exit {h['exit']} in {h['wall_s']:.1f} s" for h in r["hosts"])
-              + "; overhead ms/trial " + ", ".join(f"{o:.1f}" for o in r["overhead_ms_per_trial"]))
+              + "; overhead ms/trial " + ", ".join(f"{o:.1f}" for o in r["overhead_ms_per_trial"])
+              + " (CPU " + ", ".join(f"{o:.1f}" for o in r["overhead_cpu_ms_per_trial"]) + ")")
         for h in r["hosts"]:
             if h["exit"]:
                 print("   ", h["stderr"])

@@ -212,6 +212,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     stop = multiprocessing.get_context("fork").Event()
     overheads: list[float] = []
     samplings: list[float] = []
+    overhead_cpu = 0.0
     try:  # from its first record on, the session ends however this process stops, short of SIGKILL
         schema.write_session(study, session_key, session)
         seed = session_seed(spec, existing, session_rank(study.user_attrs, session_key))
@@ -223,18 +224,21 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
         # evaluators (Python's advice for fork without exec).
         gc.freeze()
         with _graceful_interrupt(stop, log):
-            overheads, samplings = search(
+            searched = search(
                 spec, study, build_sampler(spec.sampler, seed, spec), target=trials,
                 workers=workers, stop=stop, log=log, session=session_key,
                 on_evaluators=record_evaluators,
                 progress=(lambda: progress(study, start, before)) if progress else lambda: None)
+            overheads, samplings = searched.overheads, searched.samplings
+            overhead_cpu = searched.overhead_cpu
     finally:  # other sessions stop counting on this one's trials (see `_search.Search.margin`)
         gc.unfreeze()
         with contextlib.suppress(Exception):
             n = max(len(overheads), 1)
             schema.end_session(study, session_key, session,
                                overhead_ms_per_trial=1000 * sum(overheads) / n,
-                               sampler_ms_per_trial=1000 * sum(samplings) / n)
+                               sampler_ms_per_trial=1000 * sum(samplings) / n,
+                               overhead_cpu_ms_per_trial=1000 * overhead_cpu / n)
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
     return dataclasses.replace(_summary(study, done_before, mine, start, trials),

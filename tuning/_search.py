@@ -216,6 +216,9 @@ class Search:
         reading and writing the storage, progress (the sampler + storage overhead)."""
         self.samplings: list[float] = []
         """Per trial told, the part of its overhead spent asking the sampler."""
+        self.overhead_cpu = 0.0
+        """This process's CPU time in those overheads, all trials (the rest of their wall time
+        it waited: for a core, for the storage's lock or its round trips)."""
         self.sync(force=True)
 
     def sync(self, *, force: bool = False) -> None:
@@ -384,16 +387,16 @@ def _fail_stale(study: optuna.Study, storage: BaseStorage) -> None:
 def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSampler, *,
            target: int, workers: int, stop: Any, log: Callable[[str], None], session: str = "",
            on_evaluators: Callable[[list[str]], None] = lambda _: None,
-           progress: Callable[[], None] = lambda: None) -> tuple[list[float], list[float]]:
+           progress: Callable[[], None] = lambda: None) -> Search:
     """Ask, evaluate and tell until the study holds `target` COMPLETE trials, `stop` is set, or
-    `MAX_FAILURES` trials fail in a row; returns each told trial's overhead and the sampler's
-    part of it, in seconds (`Search.overheads`, `Search.samplings`)."""
+    `MAX_FAILURES` trials fail in a row; returns the search, its overheads measured
+    (`Search.overheads`, `Search.samplings`, `Search.overhead_cpu`)."""
     state = Search(spec, study, sampler, session)
     flight: collections.deque[_Ticket] = collections.deque()
     try:
         _loop(state, flight, target=target, workers=workers, stop=stop, log=log,
               on_evaluators=on_evaluators, progress=progress)
-        return state.overheads, state.samplings
+        return state
     except BaseException:  # a second Ctrl-C, a dead evaluator: nothing claimed stays RUNNING
         for ticket in flight:
             state.drop(ticket, "the search stopped at once while it ran")
@@ -410,6 +413,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
         streak, job = 0, 0
         beat = time.monotonic()
         busy = time.perf_counter()  # the sampler's and the storage's time since the last tell
+        busy_cpu = time.process_time()
         while True:
             state.sync()
             if time.monotonic() - beat > 1.0:
@@ -428,13 +432,14 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
                 break
             ticket = flight[0]
             state.overhead += time.perf_counter() - busy
+            state.overhead_cpu += time.process_time() - busy_cpu
             try:
                 outcome = pool.result(ticket.job)
             except EvaluatorDied:
                 log(f"an evaluator process died: the {len(flight)} trial(s) in flight are lost "
                     f"(enqueued ones are queued again); run the same command to continue")
                 raise
-            busy = time.perf_counter()
+            busy, busy_cpu = time.perf_counter(), time.process_time()
             flight.popleft()
             stored = state.tell(ticket, outcome, target=target, behind=len(flight))
             if stored.state == TrialState.COMPLETE:
@@ -450,9 +455,11 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
                     log(f"{MAX_FAILURES} trials failed in a row: the search stops")
             progress()
             state.overhead += time.perf_counter() - busy
+            state.overhead_cpu += time.process_time() - busy_cpu
             state.overheads.append(state.overhead)
             state.samplings.append(state.sampling)
-            state.overhead, state.sampling, busy = 0.0, 0.0, time.perf_counter()
+            state.overhead, state.sampling = 0.0, 0.0
+            busy, busy_cpu = time.perf_counter(), time.process_time()
 
 
 def _evaluators(spec: StudySpec, workers: int) -> contextlib.closing[Evaluators | _InProcess]:

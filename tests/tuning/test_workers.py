@@ -97,6 +97,8 @@ def test_three_workers(where, write_study, tmp_path, request):
                 if k.startswith("session:")]
     assert len(sessions) == 1 and len(sessions[0]["worker_seeds"]) == 1  # one sampler
     assert len(sessions[0]["workers"]) == 1 + 3 and sessions[0]["ended"]
+    wall, cpu = sessions[0]["overhead_ms_per_trial"], sessions[0]["overhead_cpu_ms_per_trial"]
+    assert 0 < cpu < wall + 5  # the parent's CPU time in its overhead, not its evaluators'
 
 
 @pytest.mark.parametrize("workers", [1, 2])
