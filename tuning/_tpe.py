@@ -1,14 +1,17 @@
-"""Optuna's multivariate TPE without re-reading every finished trial on every ask.
+"""Optuna's multivariate TPE without going over every trial on every ask.
 
-On each ask `optuna.samplers.TPESampler` converts the parameters of every finished trial to its
-internal representation and parses every trial's constraints from its system attrs: pure-Python
-work that grows with the study. A finished trial never changes, so this subclass keeps both per
-trial (the parameters as rows of one array), ranks two objectives' trials with one sort where
-Optuna peels one Pareto front at a time over the whole study, and builds the Parzen estimators
-and computes their samples and log-densities with `tuning._parzen`, which gives Optuna's floats
-in fewer passes; otherwise it runs Optuna's own code. It samples exactly what Optuna's sampler
-samples (tested against it, `tests/tuning/test_speedups.py`): it overrides private methods of
-Optuna 5, which that test guards.
+On each ask `optuna.samplers.TPESampler` goes over every trial of the study several times: it
+sorts them out (running; infeasible, from the constraints in their system attrs; complete;
+pruned), ranks the complete ones into Pareto fronts one front per pass, and converts each trial's
+parameters to its internal representation: work that grows with the study, and slow in a run,
+where the runs between two asks leave the caches cold. A finished trial never changes, so this
+subclass keeps a ledger of the study's trials up to its first unfinished one, each sorted out
+once, its parameters and values rows of arrays; an ask reads only the trials after them and
+splits by position. It ranks two objectives with one sort (`nondomination_rank`), and builds the
+Parzen estimators and computes their samples and log-densities with `tuning._parzen`, which gives
+Optuna's floats in fewer passes; otherwise it runs Optuna's own code. It samples exactly what
+Optuna's sampler samples (tested against it, `tests/tuning/test_speedups.py`): it overrides
+private methods of Optuna 5, which that test guards.
 """
 
 from __future__ import annotations
@@ -271,14 +274,19 @@ def _below_multi_objective(values: np.ndarray, study: Study, n_below: int) -> np
     return is_below
 
 
+RANKED_FROM = 300  # trials from which `_ranks_2d` pays for its compiling (~0.75 s, once)
+
+
 def nondomination_rank(lvals: np.ndarray, n_below: int) -> np.ndarray:
     """Optuna's `_fast_non_domination_rank(lvals, n_below=n_below)` (no penalty, `n_below` ≥ 1):
     each row's Pareto rank, ranks past the one that reaches `n_below` rows cut to one worse.
 
     Optuna peels one front at a time, each pass over the whole study; with two objectives one
-    sort and one pass give the same ranks (`_ranks_2d`). Other shapes, and NaN, go to Optuna.
+    sort and one compiled pass give the same ranks (`_ranks_2d`), from `RANKED_FROM` trials on
+    (the 200-trial main command never compiles it). Other shapes, and NaN, go to Optuna.
     """
-    if lvals.ndim != 2 or lvals.shape[1] != 2 or len(lvals) == 0 or np.isnan(lvals).any():
+    if (len(lvals) < RANKED_FROM or lvals.ndim != 2 or lvals.shape[1] != 2
+            or np.isnan(lvals).any()):
         return _fast_non_domination_rank(lvals, n_below=n_below)
     order = np.lexsort((lvals[:, 1], lvals[:, 0]))
     return _ranks_2d(lvals[order, 0], lvals[order, 1], order, n_below)

@@ -23,7 +23,7 @@ from optuna.study import StudyDirection
 from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning import _parzen
+from tuning import _parzen, _tpe
 from tuning._rdb import BulkRDBStorage
 from tuning._tpe import TPESampler, nondomination_rank
 
@@ -67,6 +67,7 @@ def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) 
 def test_the_cached_tpe_samples_exactly_what_optunas_tpe_samples(directions, compiled_from,
                                                                  monkeypatch):
     monkeypatch.setattr(_parzen, "COMPILED_FROM", compiled_from)  # both log-density paths
+    monkeypatch.setattr(_tpe, "RANKED_FROM", compiled_from)  # both ranking paths
     ours = _drive(TPESampler(multivariate=True, seed=3, n_startup_trials=5), directions, 120)
     optunas = _drive(optuna.samplers.TPESampler(multivariate=True, seed=3, n_startup_trials=5),
                      directions, 120)
@@ -87,7 +88,8 @@ def _points(kind: int, n: int, rng: np.random.Generator) -> np.ndarray:
 
 
 @pytest.mark.parametrize("kind", [0, 1, 2])
-def test_the_two_objective_rank_is_optunas(kind):
+def test_the_two_objective_rank_is_optunas(kind, monkeypatch):
+    monkeypatch.setattr(_tpe, "RANKED_FROM", 0)  # the compiled path for every size
     rng = np.random.default_rng(kind)
     for _ in range(300):
         lvals = _points(kind, int(rng.integers(1, 200)), rng)
