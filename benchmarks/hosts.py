@@ -9,7 +9,8 @@ command's exit code and wall time, the COMPLETE trials the study holds (exactly 
 target), its other trials (surplus ones, stored FAIL, come from the two finishing at once), and
 each session's sampler + storage overhead per trial, in wall time and in the parent's CPU time
 (the difference it spent waiting: for a core, which the 4 evaluators share here, for the
-study's row lock, for the database's round trips).
+study's row lock, for the database's round trips), and over each session's last 100 trials (in
+the near-free round, the study's trials ~800–1,000: the issue's "at trial 1,000").
 A second round does the same with the near-free objective (`iterations: 2`, 5 × N trials).
 """
 
@@ -68,11 +69,12 @@ def two_hosts(pg: str, trials: int, iterations: int | None) -> dict[str, object]
         sessions = [v for k, v in sorted(stored.user_attrs.items()) if k.startswith("session:")]
         overheads = [s.get("overhead_ms_per_trial") for s in sessions]
         cpu = [s.get("overhead_cpu_ms_per_trial") for s in sessions]
+        last = [s.get("overhead_ms_last_100") for s in sessions]
     finally:
         optuna.delete_study(study_name=name, storage=pg)
     return {"trials": trials, "iterations": iterations or "final", "hosts": hosts,
             "states": dict(states), "overhead_ms_per_trial": overheads,
-            "overhead_cpu_ms_per_trial": cpu}
+            "overhead_cpu_ms_per_trial": cpu, "overhead_ms_last_100": last}
 
 
 def main() -> None:
@@ -91,7 +93,9 @@ def main() -> None:
         print(f"T = {r['iterations']}, {r['trials']} trials: states {r['states']}; hosts "
               + "; ".join(f"exit {h['exit']} in {h['wall_s']:.1f} s" for h in r["hosts"])
               + "; overhead ms/trial " + ", ".join(f"{o:.1f}" for o in r["overhead_ms_per_trial"])
-              + " (CPU " + ", ".join(f"{o:.1f}" for o in r["overhead_cpu_ms_per_trial"]) + ")")
+              + " (CPU " + ", ".join(f"{o:.1f}" for o in r["overhead_cpu_ms_per_trial"])
+              + "; each session's last 100 trials "
+              + ", ".join(f"{o:.1f}" for o in r["overhead_ms_last_100"]) + ")")
         for h in r["hosts"]:
             if h["exit"]:
                 print("   ", h["stderr"])

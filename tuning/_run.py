@@ -238,7 +238,9 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
             schema.end_session(study, session_key, session,
                                overhead_ms_per_trial=1000 * sum(overheads) / n,
                                sampler_ms_per_trial=1000 * sum(samplings) / n,
-                               overhead_cpu_ms_per_trial=1000 * overhead_cpu / n)
+                               overhead_cpu_ms_per_trial=1000 * overhead_cpu / n,
+                               overhead_ms_last_100=1000 * sum(overheads[-100:])
+                               / max(len(overheads[-100:]), 1))
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
     return dataclasses.replace(_summary(study, done_before, mine, start, trials),

@@ -99,6 +99,7 @@ def test_three_workers(where, write_study, tmp_path, request):
     assert len(sessions[0]["workers"]) == 1 + 3 and sessions[0]["ended"]
     wall, cpu = sessions[0]["overhead_ms_per_trial"], sessions[0]["overhead_cpu_ms_per_trial"]
     assert 0 < cpu < wall + 5  # the parent's CPU time in its overhead, not its evaluators'
+    assert sessions[0]["overhead_ms_last_100"] == pytest.approx(wall)  # 15 trials: all of them
 
 
 @pytest.mark.parametrize("workers", [1, 2])
