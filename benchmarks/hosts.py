@@ -10,7 +10,8 @@ target), its other trials (surplus ones, stored FAIL, come from the two finishin
 each session's sampler + storage overhead per trial, in wall time and in the parent's CPU time
 (the difference it spent waiting: for a core, which the 4 evaluators share here, for the
 study's row lock, for the database's round trips), and over each session's last 100 trials (in
-the near-free round, the study's trials ~800–1,000: the issue's "at trial 1,000").
+the near-free round, the study's trials ~800–1,000: the issue's "at trial 1,000"), and the CPU
+time both commands and their evaluators used (PostgreSQL's own not counted).
 A second round does the same with the near-free objective (`iterations: 2`, 5 × N trials).
 """
 
@@ -20,6 +21,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import subprocess
 import sys
 import tempfile
@@ -56,6 +58,7 @@ def two_hosts(pg: str, trials: int, iterations: int | None) -> dict[str, object]
                 str(trials), "--workers", "2", "--no-confirm", "-q", "--storage", pg]
         env = {**os.environ, "PYTHONPATH": str(REPO)}
         start = time.perf_counter()
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         procs = [subprocess.Popen(args, cwd=tmp, env=env, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True) for _ in range(2)]
         hosts = []
@@ -63,6 +66,9 @@ def two_hosts(pg: str, trials: int, iterations: int | None) -> dict[str, object]
             _, err = p.communicate()
             hosts.append({"exit": p.returncode, "wall_s": time.perf_counter() - start,
                           "stderr": err.strip()[-300:]})
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)  # both commands, their evaluators
+        cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+        wall_s = time.perf_counter() - start
     try:
         stored = optuna.load_study(study_name=name, storage=pg)
         states = Counter(t.state.name for t in stored.trials)
@@ -73,7 +79,8 @@ def two_hosts(pg: str, trials: int, iterations: int | None) -> dict[str, object]
     finally:
         optuna.delete_study(study_name=name, storage=pg)
     return {"trials": trials, "iterations": iterations or "final", "hosts": hosts,
-            "states": dict(states), "overhead_ms_per_trial": overheads,
+            "states": dict(states), "cpu_s": cpu_s, "wall_s": wall_s,
+            "overhead_ms_per_trial": overheads,
             "overhead_cpu_ms_per_trial": cpu, "overhead_ms_last_100": last}
 
 
@@ -95,7 +102,9 @@ def main() -> None:
               + "; overhead ms/trial " + ", ".join(f"{o:.1f}" for o in r["overhead_ms_per_trial"])
               + " (CPU " + ", ".join(f"{o:.1f}" for o in r["overhead_cpu_ms_per_trial"])
               + "; each session's last 100 trials "
-              + ", ".join(f"{o:.1f}" for o in r["overhead_ms_last_100"]) + ")")
+              + ", ".join(f"{o:.1f}" for o in r["overhead_ms_last_100"]) + ")"
+              + f"; both commands and their evaluators used {r['cpu_s']:.1f} s of CPU in "
+              + f"{r['wall_s']:.1f} s")
         for h in r["hosts"]:
             if h["exit"]:
                 print("   ", h["stderr"])
