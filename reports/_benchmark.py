@@ -47,6 +47,7 @@ from tuning import (
     baseline_trial,
     benchmark_record,
     die_with_parent,
+    ending_pool,
     holm,
     load_study,
     open_storage,
@@ -257,7 +258,7 @@ def _search_phase(bench: BenchmarkSpec, specs: list[StudySpec], url: str | None,
         with signals_held():
             pool = context.Pool(min(cores, len(jobs)), initializer=_search_worker,
                                 initargs=(os.getpid(),))
-        with pool:
+        with ending_pool(pool):
             for name in pool.imap_unordered(_search, jobs):
                 log(f"  {name}: {checkpoint} trials")
     log(f"  searches to {checkpoint} trials: {time.perf_counter() - start:.1f} s")

@@ -10,7 +10,7 @@ from tuning._confirm import NothingToConfirm, Race, load_race, race_table, run_r
 from tuning._inspect import StudyNotFound, feasible, list_studies, load, metric_names, summary
 from tuning._limits import check_options
 from tuning._objective import aggregate, evaluate
-from tuning._processes import die_with_parent, signals_held
+from tuning._processes import die_with_parent, ending_pool, signals_held
 from tuning._progress import Progress
 from tuning._run import (
                          RunSummary,
@@ -61,7 +61,8 @@ __all__ = [
     "resolve_study_path",
     # running
     "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "die_with_parent",
-    "evaluate", "prepare_study", "resolve_workers", "run_study", "signals_held", "trial_target",
+    "ending_pool", "evaluate", "prepare_study", "resolve_workers", "run_study", "signals_held",
+    "trial_target",
     # the confirmation race
     "NothingToConfirm", "Pick", "Race", "load_race", "race_table", "run_race",
     # storages and stored studies

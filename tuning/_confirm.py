@@ -26,7 +26,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import METRICS, Params, prepare_environments, run_suite, usable_cores, warm_up
 from tuning import _schema as schema
-from tuning._processes import die_with_parent, signals_held
+from tuning._processes import die_with_parent, ending_pool, signals_held
 from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
 from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfigError, ConfirmSpec, StudySpec
 from tuning._stats import Paired, holm, mean_bounds, over_limit_p, paired, rate_bounds
@@ -375,7 +375,7 @@ def _map(func: Callable[[Any], Any], jobs: list[Any]) -> list[Any]:
     with signals_held():
         pool = context.Pool(min(cores, len(jobs)), initializer=die_with_parent,
                             initargs=(os.getpid(),))
-    with pool:
+    with ending_pool(pool):
         return pool.map(func, jobs, chunksize=1)
 
 

@@ -55,6 +55,21 @@ def signals_held() -> Iterator[None]:
             signal.raise_signal(sig)  # to the handler it was meant for
 
 
+@contextlib.contextmanager
+def ending_pool(pool: Any) -> Iterator[Any]:
+    """A `multiprocessing` pool, closed and joined when the block ends (each runner ends on its
+    sentinel), terminated if the block raises. Not `with pool:`, which terminates: a runner
+    forked last inside `signals_held` may not have put back the real handlers yet, and its
+    stand-in swallows the SIGTERM (the pool then waits for it forever)."""
+    try:
+        yield pool
+    except BaseException:
+        pool.terminate()
+        raise
+    pool.close()
+    pool.join()
+
+
 def _restore(handlers: dict[signal.Signals, Any]) -> None:
     for sig, handler in handlers.items():
         signal.signal(sig, signal.SIG_DFL if handler is None else handler)

@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -26,7 +27,7 @@ from optuna.trial import TrialState
 
 from tests.conftest import one_line_error
 from tuning import load_study, signals_held
-from tuning._processes import STOP_SIGNALS
+from tuning._processes import STOP_SIGNALS, ending_pool
 from tuning._schema import SESSION_ENDED
 
 from .conftest import TINY, gw_tune_subprocess
@@ -358,6 +359,42 @@ def test_a_stop_signal_during_a_fork_is_held_then_delivered_not_lost():
         assert queue.get() == before  # the child has the real handlers: Ctrl-C and `kill` work
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _late_runner_swallowing_sigterm(started) -> None:
+    # What a runner forked inside `signals_held` does until it has put back the real handlers:
+    # the stand-in keeps a SIGTERM for the parent and the runner goes on. The second runner to
+    # start is late: the first has done every job by the time it looks for one.
+    signal.signal(signal.SIGTERM, lambda *_: None)
+    with started.get_lock():
+        started.value += 1
+        late = started.value == 2
+    if late:
+        time.sleep(2)
+
+
+def test_a_finished_pool_ends_even_if_a_late_runner_swallowed_its_sigterm():
+    """`with pool:` terminates the pool with SIGTERM, takes the jobs' queue (the runners' stop
+    sentinels with it) and waits for every runner: a late one in that window hung the
+    confirmation race forever (two hosts racing at once, about 1 run in 30)."""
+    context = multiprocessing.get_context("fork")
+    started = context.Value("i", 0)
+    pool = context.Pool(2, initializer=_late_runner_swallowing_sigterm, initargs=(started,))
+    results: list[list[int]] = []
+
+    def run() -> None:
+        with ending_pool(pool):
+            results.append(pool.map(abs, [-1, -2, -3], chunksize=1))
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(30)
+    alive = thread.is_alive()
+    if alive:  # do not leave the runners behind
+        for child in multiprocessing.active_children():
+            child.kill()
+    assert not alive, "the pool waited for a runner that had swallowed its SIGTERM"
+    assert results == [[1, 2, 3]]
 
 
 @pytest.mark.slow
