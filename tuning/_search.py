@@ -219,6 +219,10 @@ class Search:
         self.overhead_cpu = 0.0
         """This process's CPU time in those overheads, all trials (the rest of their wall time
         it waited: for a core, for the storage's lock or its round trips)."""
+        attrs = study.user_attrs
+        self.ended_before = {k for k in schema.session_keys(attrs) if k != session
+                             and isinstance(attrs[k], dict) and attrs[k].get(schema.SESSION_ENDED)}
+        """Other sessions that had ended when this one started: they store nothing more."""
         self.sync(force=True)
 
     def sync(self, *, force: bool = False) -> None:
@@ -243,11 +247,16 @@ class Search:
         self._others_open: bool | None = None  # read again when asked (`others_open`)
 
     def others_open(self) -> bool:
-        """Another session of this study has not ended: it may be storing trials too. Read from
-        the study's attrs at most once per sync, and only near the count (they hold the races'
-        runs too: not something to fetch every second)."""
-        if self._others_open is None:
-            self._others_open = bool(schema.open_sessions(self.study.user_attrs, self.session))
+        """Another session may be storing trials, or has stored some this process has not seen:
+        one that had not ended when this one started (open, killed, or ended since). Asked only
+        near the count (the study's attrs hold the races' runs too: not something to fetch every
+        second); read on every call until one is seen. (Read once per sync and only for open
+        ones, a session that opened after the read, or ended before it with a trial this
+        process had not synced, went unseen: two hosts started together overshot the count.)"""
+        if not self._others_open:
+            attrs = self.study.user_attrs
+            self._others_open = any(k != self.session and k not in self.ended_before
+                                    for k in schema.session_keys(attrs))
         return self._others_open
 
     def ask(self, job: int) -> _Ticket:
