@@ -47,7 +47,7 @@ from optuna.samplers._tpe.probability_distributions import (
     _unique_inverse_2d,
 )
 
-_erf = np.frompyfunc(math.erf, 1, 1)
+_math_erf = np.frompyfunc(math.erf, 1, 1)
 _erfc = np.frompyfunc(math.erfc, 1, 1)
 _log = np.frompyfunc(math.log, 1, 1)
 _SQRT2 = 2**0.5
@@ -66,7 +66,7 @@ def _ndtr_mid(x: np.ndarray) -> np.ndarray:
     central = ~left & (x < _HALF_SQRT2)
     right = ~(left | central)
     y[left] = 0.5 * _floats(_erfc(-x[left]))
-    y[central] = 0.5 + 0.5 * _floats(_erf(x[central]))
+    y[central] = 0.5 + 0.5 * _floats(_math_erf(x[central]))
     y[right] = 1.0 - 0.5 * _floats(_erfc(x[right]))
     return y
 
@@ -96,7 +96,7 @@ _ERX, _ONE_PLUS_EFX = _optuna_erf.erx, 1 + _optuna_erf.efx
 def erf(x: np.ndarray) -> np.ndarray:
     """Optuna's `_erf.erf`: `math.erf` for fewer than 2,000 values, else its polynomials."""
     if x.size < 2000:
-        return _floats(_erf(x)).reshape(x.shape)
+        return _floats(_math_erf(x)).reshape(x.shape)
     flat = x.ravel()
     out, exponent, tail = _erf_polynomials(np.abs(flat), *_ERF_COEFFICIENTS)
     return _erf_signed(flat, out, np.exp(exponent), tail).reshape(x.shape)  # NumPy's exp

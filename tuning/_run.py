@@ -7,6 +7,7 @@ import dataclasses
 import gc
 import multiprocessing
 import signal
+import statistics
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -239,8 +240,8 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                                overhead_ms_per_trial=1000 * sum(overheads) / n,
                                sampler_ms_per_trial=1000 * sum(samplings) / n,
                                overhead_cpu_ms_per_trial=1000 * overhead_cpu / n,
-                               overhead_ms_last_100=1000 * sum(overheads[-100:])
-                               / max(len(overheads[-100:]), 1))
+                               overhead_ms_last_100=1000 * statistics.fmean(
+                                   overheads[-100:] or [0.0]))
     if stop.is_set():
         raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
     return dataclasses.replace(_summary(study, done_before, mine, start, trials),

@@ -246,6 +246,12 @@ class Search:
         self.synced_at = time.monotonic()
         self._others_open: bool | None = None  # read again when asked (`others_open`)
 
+    def charge(self, since: tuple[float, float]) -> None:
+        """Add the wall and CPU time since `since` (a `_clock()`) to this trial's overhead."""
+        wall, cpu = _clock()
+        self.overhead += wall - since[0]
+        self.overhead_cpu += cpu - since[1]
+
     def others_open(self) -> bool:
         """Another session may be storing trials, or has stored some this process has not seen:
         one that had not ended when this one started (open, killed, or ended since). Asked only
@@ -421,8 +427,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
         on_evaluators(pool.ids())
         streak, job = 0, 0
         beat = time.monotonic()
-        busy = time.perf_counter()  # the sampler's and the storage's time since the last tell
-        busy_cpu = time.process_time()
+        busy = _clock()  # since when the sampler and the storage have had this process
         while True:
             state.sync()
             if time.monotonic() - beat > 1.0:
@@ -440,15 +445,14 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             if not flight:
                 break
             ticket = flight[0]
-            state.overhead += time.perf_counter() - busy
-            state.overhead_cpu += time.process_time() - busy_cpu
+            state.charge(busy)
             try:
                 outcome = pool.result(ticket.job)
             except EvaluatorDied:
                 log(f"an evaluator process died: the {len(flight)} trial(s) in flight are lost "
                     f"(enqueued ones are queued again); run the same command to continue")
                 raise
-            busy, busy_cpu = time.perf_counter(), time.process_time()
+            busy = _clock()
             flight.popleft()
             stored = state.tell(ticket, outcome, target=target, behind=len(flight))
             if stored.state == TrialState.COMPLETE:
@@ -463,12 +467,16 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
                 if streak == MAX_FAILURES:
                     log(f"{MAX_FAILURES} trials failed in a row: the search stops")
             progress()
-            state.overhead += time.perf_counter() - busy
-            state.overhead_cpu += time.process_time() - busy_cpu
+            state.charge(busy)
             state.overheads.append(state.overhead)
             state.samplings.append(state.sampling)
             state.overhead, state.sampling = 0.0, 0.0
-            busy, busy_cpu = time.perf_counter(), time.process_time()
+            busy = _clock()
+
+
+def _clock() -> tuple[float, float]:
+    """Wall time and this process's CPU time, in seconds."""
+    return time.perf_counter(), time.process_time()
 
 
 def _evaluators(spec: StudySpec, workers: int) -> contextlib.closing[Evaluators | _InProcess]:

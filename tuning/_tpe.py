@@ -70,6 +70,10 @@ class _Ledger:
         self.params: dict[_Space, _Table] = {}  # internal values and 1 (0: lacks one)
         self.nan = (math.nan,) * n_objectives
 
+    def values_row(self, trial: FrozenTrial, kind: int) -> tuple[float, ...]:
+        """A complete feasible trial's objective values, else NaNs (the split reads no other)."""
+        return tuple(trial.values) if kind == COMPLETE else self.nan
+
 
 class _View(NamedTuple):
     """One ask's trials: the ledger's, then the tail's (in number order, the asking one left
@@ -101,13 +105,11 @@ class TPESampler(optuna.samplers.TPESampler):
         view = self._view(study, trial)
         if np.count_nonzero(view.kinds <= INFEASIBLE) < self._n_startup_trials:
             return {}
-        return self._sample(study, trial, search_space, view)
+        return self._sample_view(study, search_space, view)
 
-    def _sample(self, study: Study, trial: FrozenTrial,
-                search_space: dict[str, BaseDistribution],
-                view: _View | None = None) -> dict[str, Any]:
+    def _sample_view(self, study: Study, search_space: dict[str, BaseDistribution],
+                     view: _View) -> dict[str, Any]:
         # Optuna's `TPESampler._sample` (5.x) on positions of the view, not lists of trials.
-        view = self._view(study, trial) if view is None else view
         if self._gamma is None:
             self._gamma = (_optuna_tpe.default_gamma if len(study.directions) <= 1
                            else _optuna_tpe.default_gamma_multiobjective)
@@ -150,8 +152,7 @@ class TPESampler(optuna.samplers.TPESampler):
             settled += 1
         tail = [t for t in trials[settled:] if t._number != me._number]  # noqa: SLF001
         facts = [self._facts(t) for t in tail]
-        values = [tuple(t.values) if kind == COMPLETE else ledger.nan
-                  for t, (kind, _) in zip(tail, facts, strict=True)]
+        values = [ledger.values_row(t, kind) for t, (kind, _) in zip(tail, facts, strict=True)]
         all_facts = ledger.facts.with_rows(facts)
         return _View(ledger.trials, tail, all_facts[:, 0], all_facts[:, 1],
                      ledger.values.with_rows(values))
@@ -160,7 +161,7 @@ class TPESampler(optuna.samplers.TPESampler):
         ledger.trials.append(trial)
         kind, score = self._facts(trial)
         ledger.facts.add((kind, score))
-        ledger.values.add(tuple(trial.values) if kind == COMPLETE else ledger.nan)
+        ledger.values.add(ledger.values_row(trial, kind))
         for space, table in ledger.params.items():
             table.add(self._row(trial, dict(space), study))
 
