@@ -1,32 +1,46 @@
-"""Optuna's RDB storage with a finished trial written in a handful of statements.
+"""Optuna's RDB storage with a finished trial written in a few statements, and the search's
+light read of a study's trials.
 
 `RDBStorage.create_new_trial(template_trial=...)` writes a trial row by row through the ORM:
 for every parameter a lookup of the study's earlier distribution and an insert, for every attr
 a lookup and an upsert — about 50 statements for a trial of the final study, ~35 ms on a local
 PostgreSQL. The search stores every trial that way, so this subclass writes the same rows into
-Optuna's own tables in one transaction of eight statements: the study-row lock Optuna takes,
-the trial row, its number (counted and set as Optuna does) and one multi-row insert per table
-(values, parameters, user and system attrs), with the JSON encoded before the lock is taken.
-Each parameter's distribution is checked against the study's stored record of it until one has
-passed, then no more in this process (Optuna checks on every trial; a study's distributions do
-not change under it).
+Optuna's own tables in one short transaction: the study-row lock Optuna takes, the trial row
+numbered as Optuna numbers it (the study's trials counted under that lock), and one multi-row
+insert per table (values, parameters, user and system attrs) — on PostgreSQL the four in one
+statement, so the lock is held for three round trips. The JSON is encoded before the lock is
+taken. Each parameter's distribution is checked against the study's stored record of it until
+one has passed, then no more in this process (Optuna checks on every trial; a study's
+distributions do not change under it). Other dialects than PostgreSQL and SQLite (which the
+tests cover) keep Optuna's ORM write.
+
+`SamplerRows` reads what a sampler needs of a study's trials — everything but the per-run
+metrics (~27 KB of JSON a trial of the final study, 1 ms to decode) — and only what changed:
+trials past the last finished one it read, the unfinished ones again, and not the trials this
+process wrote itself.
 Everything else is Optuna's.
 """
 
 from __future__ import annotations
 
 import copy
+import enum
 import json
 import time
+from collections.abc import Collection
 from typing import Any
 
 import optuna
 from optuna import distributions
+from optuna.distributions import BaseDistribution
 from optuna.storages import RDBStorage
 from optuna.storages._rdb import models
 from optuna.storages._rdb.storage import _create_scoped_session
-from optuna.trial import FrozenTrial
-from sqlalchemy import insert, select
+from optuna.trial import FrozenTrial, TrialState
+from sqlalchemy import insert, or_, select
+from sqlalchemy.dialects import postgresql
+
+_CHUNK = 500  # trial ids per IN (...) of a read
 
 
 class BulkRDBStorage(RDBStorage):
@@ -41,10 +55,11 @@ class BulkRDBStorage(RDBStorage):
                           template_trial: FrozenTrial | None = None) -> FrozenTrial:
         if template_trial is None:
             return super()._create_new_trial(study_id, template_trial)
+        write = self._insert if self.engine.dialect.name == "postgresql" else self._insert_orm
         for attempt in range(1, 6):  # Optuna's retries: a deadlock between hosts is retried
             try:
                 with _create_scoped_session(self.scoped_session) as session:
-                    return self._insert(session, study_id, template_trial)
+                    return write(session, study_id, template_trial)
             except optuna.exceptions.StorageInternalError:
                 if attempt == 5:
                     raise
@@ -52,34 +67,46 @@ class BulkRDBStorage(RDBStorage):
         raise AssertionError("unreachable")
 
     def _insert(self, session: Any, study_id: int, template: FrozenTrial) -> FrozenTrial:
+        """PostgreSQL: the study's row locked, then the trial and all its rows in one statement
+        (`_PG_INSERT`), its number counted under the lock."""
         tables = _rows(template)  # encoded before the lock: other hosts wait only for the SQL
-        encoded = {r["param_name"]: r["distribution_json"]
-                   for r in dict(tables)[models.TrialParamModel]}
-        # The lock Optuna takes: numbers are counted, so trials of a study are made one at a time.
-        models.StudyModel.find_or_raise_by_id(study_id, session, for_update=True)
-        self._check_distributions(session, study_id, template, encoded)
+        conn = session.connection()
+        self._lock_study(session, study_id, template, tables)
+        times = _utc_times(template)
+        params: dict[str, Any] = {
+            "study_id": study_id, "state": template.state.name,
+            "start": times._datetime_start_utc,  # noqa: SLF001
+            "complete": times._datetime_complete_utc}  # noqa: SLF001
+        for model, rows in tables:
+            for column in _COLUMNS[model]:
+                params[f"{model.__tablename__}.{column}"] = [_plain(r[column]) for r in rows]
+        trial_id, number = conn.exec_driver_sql(_PG_INSERT, params).one()
+        return _as_stored(template, number, trial_id, times.datetime_start)
+
+    def _insert_orm(self, session: Any, study_id: int, template: FrozenTrial) -> FrozenTrial:
+        """The same rows through the ORM (SQLite, MySQL, …): eight statements."""
+        tables = _rows(template)
+        self._lock_study(session, study_id, template, tables)
         row = models.TrialModel(study_id=study_id, number=None, state=template.state,
                                 datetime_start=template.datetime_start,
                                 datetime_complete=template.datetime_complete)
         session.add(row)
         session.flush()
-        # Counted after the insert, as Optuna does: SQLite ignores FOR UPDATE, but the insert
-        # holds its write lock, so a trial's number never repeats on any backend.
-        number = row.count_past_trials(session)
+        number = row.count_past_trials(session)  # after the insert, as Optuna counts
         row.number = number
         for model, rows in tables:
             if rows:
                 session.execute(insert(model), [{**r, "trial_id": row.trial_id} for r in rows])
-        # Optuna deep-copies the template; its top-level dicts are enough (a finished trial's
-        # nested values, the per-run metrics, are never changed in place) and save ~4 ms.
-        frozen = copy.copy(template)
-        frozen.params, frozen.distributions = dict(template.params), dict(template.distributions)
-        frozen.user_attrs = dict(template.user_attrs)
-        frozen.system_attrs = dict(template.system_attrs)
-        frozen.intermediate_values = dict(template.intermediate_values)  # a plain attribute
-        frozen.number, frozen._trial_id = number, row.trial_id  # noqa: SLF001
-        frozen.datetime_start = row.datetime_start
-        return frozen
+        return _as_stored(template, number, row.trial_id, row.datetime_start)
+
+    def _lock_study(self, session: Any, study_id: int, template: FrozenTrial,
+                    tables: list[tuple[Any, list[dict[str, Any]]]]) -> None:
+        """Optuna's lock on the study's row (trials of a study are numbered one at a time) and
+        its distribution check."""
+        models.StudyModel.find_or_raise_by_id(study_id, session, for_update=True)
+        encoded = {r["param_name"]: r["distribution_json"]
+                   for r in dict(tables)[models.TrialParamModel]}
+        self._check_distributions(session, study_id, template, encoded)
 
     def _check_distributions(self, session: Any, study_id: int, template: FrozenTrial,
                              encoded: dict[str, str]) -> None:
@@ -100,6 +127,26 @@ class BulkRDBStorage(RDBStorage):
                 distributions.check_distribution_compatibility(
                     distributions.json_to_distribution(earlier), dist)
                 self._checked[(study_id, name)] = as_json
+
+
+def _utc_times(template: FrozenTrial) -> models.TrialModel:
+    """A transient trial row holding `template`'s times as Optuna stores them (naive UTC)."""
+    return models.TrialModel(datetime_start=template.datetime_start,
+                             datetime_complete=template.datetime_complete)
+
+
+def _as_stored(template: FrozenTrial, number: int, trial_id: int, start: Any) -> FrozenTrial:
+    """`template` as the storage returns a new trial: numbered, with its id and stored start."""
+    # Optuna deep-copies the template; its top-level dicts are enough (a finished trial's
+    # nested values, the per-run metrics, are never changed in place) and save ~4 ms.
+    frozen = copy.copy(template)
+    frozen.params, frozen.distributions = dict(template.params), dict(template.distributions)
+    frozen.user_attrs = dict(template.user_attrs)
+    frozen.system_attrs = dict(template.system_attrs)
+    frozen.intermediate_values = dict(template.intermediate_values)  # a plain attribute
+    frozen.number, frozen._trial_id = number, trial_id  # noqa: SLF001
+    frozen.datetime_start = start
+    return frozen
 
 
 def _rows(template: FrozenTrial) -> list[tuple[Any, list[dict[str, Any]]]]:
@@ -124,3 +171,155 @@ def _rows(template: FrozenTrial) -> list[tuple[Any, list[dict[str, Any]]]]:
                      strict=True), step=step)
             for step, v in template.intermediate_values.items()]),
     ]
+
+
+_COLUMNS: dict[Any, tuple[str, ...]] = {
+    models.TrialValueModel: ("objective", "value", "value_type"),
+    models.TrialParamModel: ("param_name", "param_value", "distribution_json"),
+    models.TrialUserAttributeModel: ("key", "value_json"),
+    models.TrialSystemAttributeModel: ("key", "value_json"),
+    models.TrialIntermediateValueModel: ("step", "intermediate_value", "intermediate_value_type"),
+}
+"""Each table's columns `_rows` fills, in the order they are inserted."""
+
+
+def _plain(value: Any) -> Any:
+    """A row's value as psycopg2 takes it (an enum by its name, as SQLAlchemy stores it)."""
+    return value.name if isinstance(value, enum.Enum) else value
+
+
+def _pg_insert() -> str:
+    """One PostgreSQL statement storing a trial and all its rows: the trial's row (numbered by
+    counting its study's trials: the caller holds the study's lock) and, as data-modifying CTEs
+    that read its id, each table's rows from one array per column (an empty array: no row), in
+    order — a fixed text, so nothing is compiled per trial, whatever its shape."""
+    dialect = postgresql.dialect()
+    trials = models.TrialModel.__table__
+    state = trials.c.state.type.compile(dialect=dialect)
+    ctes = [f"""new AS (INSERT INTO trials (number, study_id, state, datetime_start,
+    datetime_complete) VALUES ((SELECT count(*) FROM trials WHERE study_id = %(study_id)s),
+    %(study_id)s, CAST(%(state)s AS {state}), %(start)s, %(complete)s)
+    RETURNING trial_id, number)"""]
+    for model, columns in _COLUMNS.items():
+        table = model.__table__
+        arrays = ", ".join(
+            f"CAST(%({table.name}.{c})s AS {table.c[c].type.compile(dialect=dialect)}[])"
+            for c in columns)
+        names = ", ".join(columns)
+        ctes.append(f"""{table.name} AS (INSERT INTO {table.name} (trial_id, {names})
+    SELECT new.trial_id, {names} FROM new,
+    unnest({arrays}) WITH ORDINALITY AS x({names}, i) ORDER BY i)""")
+    return "WITH " + ",\n".join(ctes) + "\nSELECT trial_id, number FROM new"
+
+
+_PG_INSERT = _pg_insert()
+
+
+# ----------------------------------------------------------------------------- the light read
+
+class SamplerRows:
+    """A study's trials as a sampler sees them, kept up to date from an RDB storage in a few
+    statements a read: every trial but the user attrs in `omit` (the per-run metrics).
+
+    Like Optuna's cache it reads the trials after the last finished one it has read and the
+    unfinished ones again (a study's trials are inserted one at a time under its lock, so ids
+    grow with the commits); unlike it, a trial this process wrote finished (`wrote`) is not
+    read back, and its rows are only a few columns when they are.
+    """
+
+    def __init__(self, storage: RDBStorage, study_id: int, omit: Collection[str]) -> None:
+        self.storage, self.study_id, self.omit = storage, study_id, tuple(omit)
+        self.trials: dict[int, FrozenTrial] = {}
+        """By trial id, every trial read, in id (= number) order."""
+        self._finished_up_to = -1  # every trial id up to it was finished when read
+        self._unfinished: set[int] = set()
+        self._written: dict[int, FrozenTrial] = {}  # finished, by this process, not yet read
+        self._dists: dict[str, BaseDistribution] = {}
+
+    def wrote(self, trial: FrozenTrial) -> None:
+        """A finished trial this process stored (its id set): the next read takes its rows
+        from it, its number and state from the storage."""
+        self._written[trial._trial_id] = trial  # noqa: SLF001
+
+    def read(self) -> list[FrozenTrial]:
+        """Every trial of the study, by number, as the storage holds it now."""
+        t = models.TrialModel.__table__
+        with self.storage.engine.connect() as conn:
+            where = t.c.trial_id > self._finished_up_to
+            if self._unfinished:
+                where = or_(where, t.c.trial_id.in_(sorted(self._unfinished)))
+            rows = conn.execute(
+                select(t.c.trial_id, t.c.number, t.c.state, t.c.datetime_start,
+                       t.c.datetime_complete)
+                .where(t.c.study_id == self.study_id, where).order_by(t.c.trial_id)).all()
+            parts = self._parts(conn, [r.trial_id for r in rows if r.trial_id not in self._written])
+        for r in rows:
+            written = self._written.pop(r.trial_id, None)
+            self.trials[r.trial_id] = self._trial(r, parts) if written is None else \
+                self._own(written, r.number)
+        finished = {r.trial_id for r in rows if TrialState(r.state).is_finished()}
+        self._unfinished = (self._unfinished | {r.trial_id for r in rows}) - finished
+        if finished:
+            self._finished_up_to = max(self._finished_up_to, *finished)
+        return sorted(self.trials.values(), key=lambda trial: trial.number)
+
+    def _own(self, trial: FrozenTrial, number: int) -> FrozenTrial:
+        """A trial this process wrote, as a read returns it."""
+        view = copy.copy(trial)
+        view.number = number
+        view.user_attrs = {k: v for k, v in trial.user_attrs.items() if k not in self.omit}
+        return view
+
+    def _parts(self, conn: Any, ids: list[int]) -> dict[str, dict[int, list[Any]]]:
+        """The child rows of trials `ids`, table by table, grouped by trial id."""
+        parts: dict[str, dict[int, list[Any]]] = {k: {} for k in _PARTS}
+        for start in range(0, len(ids), _CHUNK):
+            chunk = ids[start:start + _CHUNK]
+            for key, (model, columns, order) in _PARTS.items():
+                table = model.__table__
+                query = select(table.c.trial_id, *(table.c[c] for c in columns)).where(
+                    table.c.trial_id.in_(chunk))
+                if key == "user":
+                    query = query.where(table.c.key.not_in(self.omit))
+                for row in conn.execute(query.order_by(table.c[order])):
+                    parts[key].setdefault(row[0], []).append(row[1:])
+        return parts
+
+    def _trial(self, row: Any, parts: dict[str, dict[int, list[Any]]]) -> FrozenTrial:
+        """One trial, built as Optuna's `_build_frozen_trial_from_trial_model` builds it."""
+        i = row.trial_id
+        values = [0.0] * len(parts["values"].get(i, []))
+        for objective, value, kind in parts["values"].get(i, []):
+            values[objective] = models.TrialValueModel.stored_repr_to_value(value, kind)
+        params, dists = {}, {}
+        for name, value, as_json in parts["params"].get(i, []):
+            dist = self._dists.get(as_json) or self._dists.setdefault(
+                as_json, distributions.json_to_distribution(as_json))
+            params[name], dists[name] = dist.to_external_repr(value), dist
+        times = models.TrialModel()  # its properties turn the stored naive UTC into local time
+        times._datetime_start_utc = row.datetime_start  # noqa: SLF001
+        times._datetime_complete_utc = row.datetime_complete  # noqa: SLF001
+        return FrozenTrial(
+            number=row.number, state=TrialState(row.state), value=None, values=values or None,
+            datetime_start=times.datetime_start, datetime_complete=times.datetime_complete,
+            params=params, distributions=dists,
+            user_attrs={k: json.loads(v) for k, v in parts["user"].get(i, [])},
+            system_attrs={k: json.loads(v) for k, v in parts["system"].get(i, [])},
+            intermediate_values={
+                step: models.TrialIntermediateValueModel.stored_repr_to_intermediate_value(v, k)
+                for step, v, k in parts["steps"].get(i, [])},
+            trial_id=i)
+
+
+_PARTS: dict[str, tuple[Any, tuple[str, ...], str]] = {
+    # key: (table, columns after trial_id, the column Optuna orders them by)
+    "values": (models.TrialValueModel, ("objective", "value", "value_type"), "trial_value_id"),
+    "params": (models.TrialParamModel, ("param_name", "param_value", "distribution_json"),
+               "param_id"),
+    "user": (models.TrialUserAttributeModel, ("key", "value_json"), "trial_user_attribute_id"),
+    "system": (models.TrialSystemAttributeModel, ("key", "value_json"),
+               "trial_system_attribute_id"),
+    "steps": (models.TrialIntermediateValueModel,
+              ("step", "intermediate_value", "intermediate_value_type"),
+              "trial_intermediate_value_id"),
+}

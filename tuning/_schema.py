@@ -98,12 +98,15 @@ def _field(trial: FrozenTrial, key: str) -> Any:
     return trial.user_attrs.get(key)
 
 
+RESULT_ATTRS = (ATTR_RESULT, ATTR_RUNS, ATTR_PARAMS)
+"""The user attrs that hold a trial's results (the last two as gw-tune before 0.2 stored them)."""
+
+
 def sampler_view(trial: FrozenTrial) -> FrozenTrial:
     """`trial` without its result attrs (samplers read values, constraints and the OAT tag,
     never the per-run metrics), for the search's in-memory copy of the study."""
     view = copy.copy(trial)
-    view.user_attrs = {k: v for k, v in trial.user_attrs.items()
-                       if k not in (ATTR_RESULT, ATTR_RUNS, ATTR_PARAMS)}
+    view.user_attrs = {k: v for k, v in trial.user_attrs.items() if k not in RESULT_ATTRS}
     return view
 
 

@@ -41,6 +41,7 @@ from optuna.trial import FrozenTrial, TrialState
 from tuning import _schema as schema
 from tuning._objective import constraint_value, evaluate, suggest
 from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
+from tuning._rdb import BulkRDBStorage, SamplerRows
 from tuning._spec import StudySpec
 from tuning._storage import MAX_RETRIES, worker_id
 
@@ -202,6 +203,7 @@ class Search:
                  sampler: optuna.samplers.BaseSampler, session: str = "") -> None:
         self.spec, self.study, self.session = spec, study, session
         self.storage: BaseStorage = study._storage  # noqa: SLF001 — one write per trial
+        self.rows = _sampler_rows(study)
         self.shadow = optuna.create_study(directions=study.directions, sampler=sampler)
         self.known: set[int] = set()
         """Stored trial ids the shadow holds (its own finished trials among them)."""
@@ -230,7 +232,7 @@ class Search:
         sessions'); at most every `SYNC_INTERVAL` seconds unless forced."""
         if not force and time.monotonic() - self.synced_at < SYNC_INTERVAL:
             return
-        trials = self.study.get_trials(deepcopy=False)
+        trials = self.rows.read()
         others = 0
         for t in trials:
             if t.state in FINISHED and t._trial_id not in self.known:  # noqa: SLF001
@@ -313,6 +315,7 @@ class Search:
         elif stored.state != TrialState.COMPLETE or not near:
             stored._trial_id = self.storage.create_new_trial(  # noqa: SLF001
                 self.study._study_id, template_trial=stored)  # noqa: SLF001
+            self.rows.wrote(stored)
         else:
             pending = copy.copy(stored)
             pending.state = TrialState.RUNNING
@@ -333,12 +336,12 @@ class Search:
         trial_id = stored._trial_id  # noqa: SLF001
         number = self.storage.get_trial_number_from_id(trial_id)
         stored.number = number
-        trials = self.study.get_trials(deepcopy=False)
+        trials = self.rows.read()
         ahead = sum(t.number < number and (t.state == TrialState.COMPLETE or (
             t.state == TrialState.RUNNING and t.values is not None)) for t in trials)
         self.complete = sum(t.state == TrialState.COMPLETE for t in trials)  # the loop adds one
-        if ahead < target:
-            self.storage.set_trial_state_values(trial_id, TrialState.COMPLETE, stored.values)
+        if ahead < target:  # its values are stored already (others count it by them)
+            self.storage.set_trial_state_values(trial_id, TrialState.COMPLETE)
             return
         schema.write_trial_attrs(self.storage, trial_id, {schema.ATTR_FAIL: schema.SURPLUS})
         self.storage.set_trial_state_values(trial_id, TrialState.FAIL)
@@ -379,6 +382,28 @@ class Search:
             return
         if again and schema.retries(stored) < MAX_RETRIES:
             self.study.enqueue_trial(ticket.values, user_attrs=schema.retry_attrs(stored))
+
+
+class _StudyRows:
+    """The stored study's trials through Optuna's reads (the journal's: from memory)."""
+
+    def __init__(self, study: optuna.Study) -> None:
+        self.study = study
+
+    def wrote(self, trial: FrozenTrial) -> None:
+        """Optuna's storages keep what they wrote."""
+
+    def read(self) -> list[FrozenTrial]:
+        return self.study.get_trials(deepcopy=False)
+
+
+def _sampler_rows(study: optuna.Study) -> _StudyRows | SamplerRows:
+    """The reads of the study's trials the search makes every second: on an RDB storage its
+    own light ones (no per-run metrics, not back what it wrote), else Optuna's."""
+    backend = getattr(study._storage, "_backend", study._storage)  # noqa: SLF001 — the cache's
+    if isinstance(backend, BulkRDBStorage):
+        return SamplerRows(backend, study._study_id, omit=schema.RESULT_ATTRS)  # noqa: SLF001
+    return _StudyRows(study)
 
 
 def _heartbeat(storage: BaseStorage, trial_ids: list[int]) -> None:

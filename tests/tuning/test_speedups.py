@@ -24,7 +24,7 @@ from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen, _tpe
-from tuning._rdb import BulkRDBStorage
+from tuning._rdb import BulkRDBStorage, SamplerRows
 from tuning._tpe import TPESampler, nondomination_rank
 
 
@@ -262,5 +262,67 @@ def test_bulk_storage_numbers_stay_unique_when_processes_write_at_once(rdb_url):
             w.join(120)
         assert [w.exitcode for w in writers] == [0, 0, 0]
         assert sorted(t.number for t in bulk.get_all_trials(study)) == list(range(45))
+    finally:
+        bulk.delete_study(study)
+
+
+# ----------------------------------------------------------------------------- the light read
+
+def _without_results(trial: FrozenTrial) -> tuple:
+    view = copy.copy(trial)
+    view.user_attrs = {k: v for k, v in trial.user_attrs.items() if k != "result"}
+    return _comparable(view)
+
+
+def test_sampler_rows_read_what_optuna_reads_but_the_results(rdb_url):
+    """Read after read, while another process's trials arrive and change state: every trial as
+    Optuna's own storage reads it, without the per-run metrics."""
+    bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
+    study = _study(bulk)
+    rows = SamplerRows(bulk, study, omit=("result",))
+    try:
+        assert rows.read() == []
+        running = plain.create_new_trial(study, template_trial=TEMPLATES[3])
+        for template in TEMPLATES:
+            plain.create_new_trial(study, template_trial=template)
+        waiting = plain.create_new_trial(study)
+        plain.set_trial_state_values(waiting, TrialState.WAITING)
+        for step in range(3):
+            read = rows.read()
+            optunas = RDBStorage(rdb_url).get_all_trials(study)
+            assert [_comparable(t) for t in read] == [_without_results(t) for t in optunas]
+            assert all("result" not in t.user_attrs for t in read)
+            if step == 0:  # the unfinished ones change: they are read again
+                plain.set_trial_user_attr(running, "late", 1)
+                plain.set_trial_state_values(running, TrialState.COMPLETE, [1.0, 2.0])
+                plain.set_trial_state_values(waiting, TrialState.RUNNING)
+            if step == 1:
+                plain.set_trial_state_values(waiting, TrialState.PRUNED)
+        assert [t.state for t in read][:1] == [TrialState.COMPLETE]
+    finally:
+        bulk.delete_study(study)
+
+
+def test_sampler_rows_take_this_process_trials_from_what_it_wrote(rdb_url):
+    """A trial this process wrote is not read back (a mark only the written copy has shows it)
+    but numbered as the storage numbered it, between other processes' trials."""
+    bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
+    study = _study(bulk)
+    rows = SamplerRows(bulk, study, omit=("result",))
+    try:
+        plain.create_new_trial(study, template_trial=TEMPLATES[0])
+        rows.read()
+        mine = copy.copy(TEMPLATES[0])
+        mine._trial_id = bulk.create_new_trial(study, template_trial=mine)
+        mine.number = 99  # the writer's own numbering (a search's shadow study)
+        mine.user_attrs = {**mine.user_attrs, "only-in-memory": True}
+        rows.wrote(mine)
+        plain.create_new_trial(study, template_trial=TEMPLATES[1])
+        read = rows.read()
+        assert [t.number for t in read] == [0, 1, 2]
+        assert read[1].user_attrs == {"tag": None, "only-in-memory": True}
+        assert [_comparable(t) for t in read[::2]] == [
+            _without_results(t) for t in plain.get_all_trials(study)[::2]]
+        assert rows.read() == read  # nothing new: the same trials
     finally:
         bulk.delete_study(study)
