@@ -49,6 +49,9 @@ SYNC_INTERVAL = 1.0
 """Seconds between reads of the storage for other processes' trials (and enqueued ones)."""
 FINISHED = (TrialState.COMPLETE, TrialState.FAIL, TrialState.PRUNED)
 MAX_FAILURES = 25  # consecutive failed trials before the search gives up
+EVALUATOR_NICENESS = 10
+"""Added to the evaluators' nice value: the parent, which feeds them all, gets a core the moment
+it has work (it queues trials ahead, so they do not starve for it)."""
 
 
 @dataclasses.dataclass
@@ -153,6 +156,7 @@ def _evaluator_main(spec: StudySpec, conn: Connection, parent: int) -> None:
     for sig in STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     die_with_parent(parent)
+    os.nice(EVALUATOR_NICENESS)
     while True:
         try:
             message = conn.recv()

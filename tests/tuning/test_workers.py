@@ -201,3 +201,21 @@ def test_workers_default_to_every_core(write_study, tmp_path):
     (session,) = [v for k, v in optuna.load_study(study_name=spec.name, storage=storage)
                   .user_attrs.items() if k.startswith("session:")]
     assert session["worker_count"] == usable_cores()
+
+
+def test_evaluators_yield_the_cores_to_the_sampler(write_study):
+    """The evaluators run at a lower priority than the parent, which feeds them all."""
+    from tuning._search import EVALUATOR_NICENESS, Evaluators
+
+    spec = load_study(str(write_study()))
+    pool = Evaluators(spec, 2)
+    try:
+        mine = os.getpriority(os.PRIO_PROCESS, 0)
+        wanted = min(19, mine + EVALUATOR_NICENESS)
+        deadline = time.monotonic() + 30
+        while any(os.getpriority(os.PRIO_PROCESS, p.pid) != wanted for p in pool.procs):
+            assert time.monotonic() < deadline, "the evaluators kept the parent's priority"
+            time.sleep(0.05)
+        assert os.getpriority(os.PRIO_PROCESS, 0) == mine
+    finally:
+        pool.close()
