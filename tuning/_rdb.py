@@ -37,7 +37,7 @@ from optuna.storages import RDBStorage
 from optuna.storages._rdb import models
 from optuna.storages._rdb.storage import _create_scoped_session
 from optuna.trial import FrozenTrial, TrialState
-from sqlalchemy import insert, or_, select
+from sqlalchemy import and_, case, exists, func, insert, or_, select
 from sqlalchemy.dialects import postgresql
 
 _CHUNK = 500  # trial ids per IN (...) of a read
@@ -263,6 +263,19 @@ class SamplerRows:
             self._finished_up_to = max(self._finished_up_to, *finished)
         return sorted(self.trials.values(), key=lambda trial: trial.number)
 
+    def ahead(self, number: int) -> tuple[int, int]:
+        """`ahead_of` the study's trials as the storage holds them now, in one query."""
+        t, v = models.TrialModel.__table__, models.TrialValueModel.__table__
+        being = or_(t.c.state == TrialState.COMPLETE,
+                    and_(t.c.state == TrialState.RUNNING,
+                         exists().where(v.c.trial_id == t.c.trial_id)))
+        with self.storage.engine.connect() as conn:
+            before, complete = conn.execute(select(
+                func.count(case((and_(t.c.number < number, being), 1))),
+                func.count(case((t.c.state == TrialState.COMPLETE, 1))))
+                .where(t.c.study_id == self.study_id)).one()
+        return before, complete
+
     def _own(self, trial: FrozenTrial, number: int) -> FrozenTrial:
         """A trial this process wrote, as a read returns it."""
         view = copy.copy(trial)
@@ -309,6 +322,14 @@ class SamplerRows:
                 step: models.TrialIntermediateValueModel.stored_repr_to_intermediate_value(v, k)
                 for step, v, k in parts["steps"].get(i, [])},
             trial_id=i)
+
+
+def ahead_of(trials: list[FrozenTrial], number: int) -> tuple[int, int]:
+    """How many of `trials` numbered before `number` are complete or being completed (RUNNING
+    with their values stored: another host's near the count), and how many are complete."""
+    before = sum(t.number < number and (t.state == TrialState.COMPLETE or (
+        t.state == TrialState.RUNNING and t.values is not None)) for t in trials)
+    return before, sum(t.state == TrialState.COMPLETE for t in trials)
 
 
 _PARTS: dict[str, tuple[Any, tuple[str, ...], str]] = {

@@ -41,7 +41,7 @@ from optuna.trial import FrozenTrial, TrialState
 from tuning import _schema as schema
 from tuning._objective import constraint_value, evaluate, suggest
 from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
-from tuning._rdb import BulkRDBStorage, SamplerRows
+from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
 from tuning._spec import StudySpec
 from tuning._storage import MAX_RETRIES, worker_id
 
@@ -340,10 +340,7 @@ class Search:
         trial_id = stored._trial_id  # noqa: SLF001
         number = self.storage.get_trial_number_from_id(trial_id)
         stored.number = number
-        trials = self.rows.read()
-        ahead = sum(t.number < number and (t.state == TrialState.COMPLETE or (
-            t.state == TrialState.RUNNING and t.values is not None)) for t in trials)
-        self.complete = sum(t.state == TrialState.COMPLETE for t in trials)  # the loop adds one
+        ahead, self.complete = self.rows.ahead(number)  # the loop adds one to the count
         if ahead < target:  # its values are stored already (others count it by them)
             self.storage.set_trial_state_values(trial_id, TrialState.COMPLETE)
             return
@@ -399,6 +396,9 @@ class _StudyRows:
 
     def read(self) -> list[FrozenTrial]:
         return self.study.get_trials(deepcopy=False)
+
+    def ahead(self, number: int) -> tuple[int, int]:
+        return ahead_of(self.read(), number)
 
 
 def _sampler_rows(study: optuna.Study) -> _StudyRows | SamplerRows:

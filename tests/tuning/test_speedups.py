@@ -24,7 +24,7 @@ from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen, _tpe
-from tuning._rdb import BulkRDBStorage, SamplerRows
+from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
 from tuning._tpe import TPESampler, nondomination_rank
 
 
@@ -324,5 +324,24 @@ def test_sampler_rows_take_this_process_trials_from_what_it_wrote(rdb_url):
         assert [_comparable(t) for t in read[::2]] == [
             _without_results(t) for t in plain.get_all_trials(study)[::2]]
         assert rows.read() == read  # nothing new: the same trials
+    finally:
+        bulk.delete_study(study)
+
+
+def test_sampler_rows_count_the_trials_ahead_as_the_trials_say(rdb_url):
+    """Complete, or RUNNING with values (another host's near the count), before each number."""
+    bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
+    study = _study(bulk)
+    rows = SamplerRows(bulk, study, omit=("result",))
+    pending = copy.copy(TEMPLATES[0])
+    pending.state, pending.datetime_complete = TrialState.RUNNING, None
+    try:
+        for template in [pending, *TEMPLATES, pending, TEMPLATES[0], TEMPLATES[3]]:
+            plain.create_new_trial(study, template_trial=template)
+        plain.set_trial_state_values(plain.create_new_trial(study), TrialState.WAITING)
+        trials = plain.get_all_trials(study)
+        counts = [rows.ahead(n) for n in range(len(trials) + 2)]
+        assert counts == [ahead_of(trials, n) for n in range(len(trials) + 2)]
+        assert counts[-1] == (5, 3)  # 3 complete, 2 RUNNING with values (2 RUNNING without)
     finally:
         bulk.delete_study(study)
