@@ -24,6 +24,7 @@ Everything else is Optuna's.
 from __future__ import annotations
 
 import copy
+import datetime
 import enum
 import json
 import time
@@ -37,7 +38,7 @@ from optuna.storages import RDBStorage
 from optuna.storages._rdb import models
 from optuna.storages._rdb.storage import _create_scoped_session
 from optuna.trial import FrozenTrial, TrialState
-from sqlalchemy import and_, case, exists, func, insert, or_, select
+from sqlalchemy import and_, exists, func, insert, or_, select, update
 from sqlalchemy.dialects import postgresql
 
 _CHUNK = 500  # trial ids per IN (...) of a read
@@ -263,18 +264,29 @@ class SamplerRows:
             self._finished_up_to = max(self._finished_up_to, *finished)
         return sorted(self.trials.values(), key=lambda trial: trial.number)
 
-    def ahead(self, number: int) -> tuple[int, int]:
-        """`ahead_of` the study's trials as the storage holds them now, in one query."""
+    def complete_within(self, trial_id: int, number: int, target: int) -> tuple[bool, int]:
+        """Complete the RUNNING trial `trial_id` (numbered `number`, its values stored) if fewer
+        than `target` trials numbered before it are complete or being completed (`ahead_of`),
+        in one conditional update; returns whether it did, and how many other trials of the
+        study are complete."""
         t, v = models.TrialModel.__table__, models.TrialValueModel.__table__
-        being = or_(t.c.state == TrialState.COMPLETE,
-                    and_(t.c.state == TrialState.RUNNING,
-                         exists().where(v.c.trial_id == t.c.trial_id)))
-        with self.storage.engine.connect() as conn:
-            before, complete = conn.execute(select(
-                func.count(case((and_(t.c.number < number, being), 1))),
-                func.count(case((t.c.state == TrialState.COMPLETE, 1))))
-                .where(t.c.study_id == self.study_id)).one()
-        return before, complete
+        other = t.alias("other")
+        ahead = select(func.count()).select_from(other).where(
+            other.c.study_id == self.study_id, other.c.number < number,
+            or_(other.c.state == TrialState.COMPLETE,
+                and_(other.c.state == TrialState.RUNNING,
+                     exists().where(v.c.trial_id == other.c.trial_id)))).scalar_subquery()
+        now = models.TrialModel(datetime_complete=datetime.datetime.now())  # stored as Optuna's
+        with self.storage.engine.begin() as conn:
+            done = conn.execute(
+                update(t).where(t.c.trial_id == trial_id, t.c.state == TrialState.RUNNING,
+                                ahead < target)
+                .values(state=TrialState.COMPLETE,
+                        datetime_complete=now._datetime_complete_utc)  # noqa: SLF001
+                ).rowcount == 1
+            complete = conn.execute(select(func.count()).select_from(t).where(
+                t.c.study_id == self.study_id, t.c.state == TrialState.COMPLETE)).scalar_one()
+        return done, complete - done
 
     def _own(self, trial: FrozenTrial, number: int) -> FrozenTrial:
         """A trial this process wrote, as a read returns it."""

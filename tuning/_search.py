@@ -340,9 +340,8 @@ class Search:
         trial_id = stored._trial_id  # noqa: SLF001
         number = self.storage.get_trial_number_from_id(trial_id)
         stored.number = number
-        ahead, self.complete = self.rows.ahead(number)  # the loop adds one to the count
-        if ahead < target:  # its values are stored already (others count it by them)
-            self.storage.set_trial_state_values(trial_id, TrialState.COMPLETE)
+        done, self.complete = self.rows.complete_within(trial_id, number, target)
+        if done:  # the loop adds it to the count
             return
         schema.write_trial_attrs(self.storage, trial_id, {schema.ATTR_FAIL: schema.SURPLUS})
         self.storage.set_trial_state_values(trial_id, TrialState.FAIL)
@@ -397,8 +396,12 @@ class _StudyRows:
     def read(self) -> list[FrozenTrial]:
         return self.study.get_trials(deepcopy=False)
 
-    def ahead(self, number: int) -> tuple[int, int]:
-        return ahead_of(self.read(), number)
+    def complete_within(self, trial_id: int, number: int, target: int) -> tuple[bool, int]:
+        """`SamplerRows.complete_within` from Optuna's reads and writes."""
+        ahead, complete = ahead_of(self.read(), number)
+        if ahead < target:  # its values are stored already (others count it by them)
+            self.study._storage.set_trial_state_values(trial_id, TrialState.COMPLETE)  # noqa: SLF001
+        return ahead < target, complete
 
 
 def _sampler_rows(study: optuna.Study) -> _StudyRows | SamplerRows:

@@ -25,6 +25,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen, _tpe
 from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
+from tuning._search import _StudyRows
 from tuning._tpe import TPESampler, nondomination_rank
 
 
@@ -328,20 +329,37 @@ def test_sampler_rows_take_this_process_trials_from_what_it_wrote(rdb_url):
         bulk.delete_study(study)
 
 
-def test_sampler_rows_count_the_trials_ahead_as_the_trials_say(rdb_url):
-    """Complete, or RUNNING with values (another host's near the count), before each number."""
+@pytest.mark.parametrize("reads", ["light", "optuna's"])
+def test_a_trial_is_completed_only_within_the_count(reads, rdb_url):
+    """Trials ahead: complete, or RUNNING with values (another host's near the count); the
+    search's light rows and Optuna's reads (`_StudyRows`, the journal's) agree."""
     bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
     study = _study(bulk)
-    rows = SamplerRows(bulk, study, omit=("result",))
+    rows = SamplerRows(bulk, study, omit=("result",)) if reads == "light" else _StudyRows(
+        optuna.load_study(study_name=bulk.get_study_name_from_id(study), storage=rdb_url))
     pending = copy.copy(TEMPLATES[0])
     pending.state, pending.datetime_complete = TrialState.RUNNING, None
     try:
-        for template in [pending, *TEMPLATES, pending, TEMPLATES[0], TEMPLATES[3]]:
+        for template in [pending, *TEMPLATES, pending, TEMPLATES[3]]:
+            plain.create_new_trial(study, template_trial=template)
+        mine = plain.create_new_trial(study, template_trial=pending)
+        for template in [TEMPLATES[0], pending]:  # after it: not ahead
             plain.create_new_trial(study, template_trial=template)
         plain.set_trial_state_values(plain.create_new_trial(study), TrialState.WAITING)
         trials = plain.get_all_trials(study)
-        counts = [rows.ahead(n) for n in range(len(trials) + 2)]
-        assert counts == [ahead_of(trials, n) for n in range(len(trials) + 2)]
-        assert counts[-1] == (5, 3)  # 3 complete, 2 RUNNING with values (2 RUNNING without)
+        number = plain.get_trial_number_from_id(mine)
+        ahead, complete = ahead_of(trials, number)
+        assert (ahead, complete) == (4, 3)  # 2 complete and 2 RUNNING with values before it
+        assert rows.complete_within(mine, number, target=ahead) == (False, complete)
+        assert plain.get_trial(mine).state == TrialState.RUNNING
+        assert rows.complete_within(mine, number, target=ahead + 1) == (True, complete)
+        stored = plain.get_trial(mine)
+        assert stored.state == TrialState.COMPLETE and stored.values == pending.values
+        assert stored.datetime_complete > datetime.datetime.now() - datetime.timedelta(minutes=1)
+        if reads == "light":  # once only (the search then fails it as surplus: Optuna refuses)
+            assert rows.complete_within(mine, number, target=99) == (False, complete + 1)
+        else:
+            with pytest.raises(optuna.exceptions.UpdateFinishedTrialError):
+                rows.complete_within(mine, number, target=99)
     finally:
         bulk.delete_study(study)
