@@ -1,23 +1,23 @@
-"""Optuna's RDB storage with a finished trial written in a few statements, and the search's
-light read of a study's trials.
+"""Optuna's RDB storage with a finished trial written in two statements, and the search's
+light reads of a study's trials.
 
 `RDBStorage.create_new_trial(template_trial=...)` writes a trial row by row through the ORM:
 for every parameter a lookup of the study's earlier distribution and an insert, for every attr
 a lookup and an upsert — about 50 statements for a trial of the final study, ~35 ms on a local
 PostgreSQL. The search stores every trial that way, so this subclass writes the same rows into
-Optuna's own tables in one short transaction: the study-row lock Optuna takes, the trial row
-numbered as Optuna numbers it (the study's trials counted under that lock), and one multi-row
-insert per table (values, parameters, user and system attrs) — on PostgreSQL the four in one
-statement, so the lock is held for three round trips. The JSON is encoded before the lock is
-taken. Each parameter's distribution is checked against the study's stored record of it until
-one has passed, then no more in this process (Optuna checks on every trial; a study's
-distributions do not change under it). Other dialects than PostgreSQL and SQLite (which the
-tests cover) keep Optuna's ORM write.
+Optuna's own tables in one short transaction. On PostgreSQL: the study-row lock Optuna takes,
+then one fixed statement (`_PG_INSERT`) that inserts the trial's row, numbered as Optuna numbers
+it (the study's trials counted under that lock), and every row of its values, parameters,
+attrs and intermediate values; the lock is held for that statement and the commit (~3 ms).
+Elsewhere (SQLite, MySQL) the same rows through the ORM in eight statements. The JSON is
+encoded before the lock is taken. Each parameter's distribution is checked against the study's
+stored record of it until one has passed, then no more in this process (Optuna checks on every
+trial; a study's distributions do not change under it).
 
 `SamplerRows` reads what a sampler needs of a study's trials — everything but the per-run
 metrics (~27 KB of JSON a trial of the final study, 1 ms to decode) — and only what changed:
 trials past the last finished one it read, the unfinished ones again, and not the trials this
-process wrote itself.
+process wrote itself; near the study's count it completes a trial in one conditional update.
 Everything else is Optuna's.
 """
 
@@ -224,8 +224,8 @@ class SamplerRows:
 
     Like Optuna's cache it reads the trials after the last finished one it has read and the
     unfinished ones again (a study's trials are inserted one at a time under its lock, so ids
-    grow with the commits); unlike it, a trial this process wrote finished (`wrote`) is not
-    read back, and its rows are only a few columns when they are.
+    grow with the commits); unlike it, of a trial this process wrote finished (`wrote`) it
+    reads back only the number and state.
     """
 
     def __init__(self, storage: RDBStorage, study_id: int, omit: Collection[str]) -> None:
