@@ -29,7 +29,6 @@ from optuna.trial import FrozenTrial, TrialState
 from trial_overhead import near_free
 
 from tuning import open_storage, run_study
-from tuning._rdb import BulkRDBStorage
 
 WARM_UP = 20
 
@@ -47,7 +46,7 @@ def a_trial() -> FrozenTrial:
 
 def measure(url: str, writes: int) -> dict[str, dict[str, float]]:
     template = a_trial()
-    storage = BulkRDBStorage(url)
+    storage: Any = open_storage(url)  # gw-tune's RDB storage (tuning._rdb.BulkRDBStorage)
     study = storage.create_new_study([StudyDirection.MAXIMIZE, StudyDirection.MINIMIZE],
                                      f"rdb-write-{uuid.uuid4().hex[:8]}")
     locked: list[float] = []
