@@ -192,11 +192,14 @@ def prepare_environments(names: Sequence[str], *, seed: int, draws: Iterable[int
     if not jobs:
         return
     directory = _envstore.cache_dir()
+    limit = _envstore.size_limit()  # a bad setting fails before anything is built
     if directory is not None:
         _envstore.remove_stale_temporaries(directory)
     largest_first = sorted(jobs, key=_cells, reverse=True)
     envs = dict(zip(largest_first, _map_threads(lambda key: _load_or_build(key, directory),
                                                 largest_first), strict=True))
+    if directory is not None:
+        _envstore.evict(directory, limit)  # this batch was used last: older files go first
     _remember({key: envs[key] for key in jobs})
 
 

@@ -4,7 +4,11 @@ A resumed or repeated study, its confirmation draws and a report's validation dr
 built before instead of building again, and every process on the host shares their pages. A file
 is written under a temporary name and renamed, so concurrent builders of one environment never
 leave a half-written one; a file whose header, size or CRC-32 does not match is ignored (and
-rebuilt by the caller). `GW_TUNE_ENV_CACHE` moves the cache (a directory) or turns it off (`off`).
+rebuilt by the caller). The cache lives in the platform's user cache folder (`~/.cache/gw-tune/envs`
+on Linux); `GW_TUNE_ENV_CACHE` moves it (a directory) or turns it off (`off`). It is kept within
+`GW_TUNE_ENV_CACHE_SIZE` (default 4 GiB) by deleting the least recently used files: a file's
+modification time is set each time it is loaded, so the search's draws, used by every trial, stay
+and the one-shot draws of a held-out test go first.
 
 A file keeps what the agent reads: p_k(G) (float64, C order, (N, N, m)) and the preference ids
 (int64), after a 4 KiB header (`MAGIC`, then JSON: format, build, the key, both seeds and the
@@ -28,14 +32,22 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import platformdirs
 import scipy
+
+from agent._errors import ConfigError
 
 if TYPE_CHECKING:
     from agent._environment import Environment
 
 FORMAT_VERSION = 1
 ENV_VAR = "GW_TUNE_ENV_CACHE"
-DEFAULT_DIR = Path("runs/envs")
+SIZE_VAR = "GW_TUNE_ENV_CACHE_SIZE"
+DEFAULT_SIZE = 4 << 30
+"""A main command's search draws take ~1 GiB, its race's ~5 GiB, a 200-draw test's ~10 GiB."""
+UNITS = {"": 1, "b": 1, "k": 10**3, "kb": 10**3, "m": 10**6, "mb": 10**6, "g": 10**9,
+         "gb": 10**9, "kib": 1 << 10, "mib": 1 << 20, "gib": 1 << 30, "tib": 1 << 40,
+         "t": 10**12, "tb": 10**12}
 OFF = ("off", "0", "no", "false", "none")
 MAGIC = b"gw-tune environment\n"
 HEADER_SIZE = 4096
@@ -45,11 +57,70 @@ STALE_SECONDS = 3600
 """Temporary files older than this were left by a killed builder (a write takes well under 1 s)."""
 
 
+def default_dir() -> Path:
+    """The platform's user cache folder for gw-tune's environments."""
+    return platformdirs.user_cache_path("gw-tune") / "envs"
+
+
+def size_limit() -> int:
+    """The cache's cap in bytes: `GW_TUNE_ENV_CACHE_SIZE` (e.g. 4GiB, 500MB, 0 for no files
+    kept beyond the current batch), default `DEFAULT_SIZE`."""
+    value = os.environ.get(SIZE_VAR, "").strip().lower().replace(" ", "")
+    if not value:
+        return DEFAULT_SIZE
+    number = value.rstrip("abcdefghijklmnopqrstuvwxyz")
+    unit = value[len(number):]
+    try:
+        size = float(number)
+    except ValueError:
+        size = -1.0
+    if unit not in UNITS or not 0 <= size < 2**63 / UNITS[unit]:
+        raise ConfigError(f"{SIZE_VAR}: must be a size such as 4GiB, 500MB or 1000000000 "
+                          f"(bytes), got {os.environ[SIZE_VAR]!r}")
+    return int(size * UNITS[unit])
+
+
+def evict(directory: Path, limit: int) -> int:
+    """Delete the least recently used cache files until the cache holds at most `limit` bytes;
+    returns the bytes deleted. Files another process maps stay readable by it (Linux unlinks)."""
+    try:
+        entries = []
+        for path in directory.glob("s*-d*-*.env"):
+            try:
+                info = path.stat()
+            except FileNotFoundError:
+                continue  # evicted by another process meanwhile
+            entries.append((info.st_mtime_ns, info.st_size, path))
+    except OSError:
+        return 0
+    total = sum(size for _, size, _ in entries)
+    freed = 0
+    for _, size, path in sorted(entries, key=lambda e: (e[0], e[2].name)):
+        if total - freed <= limit:
+            break
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+        except OSError:
+            return freed  # not ours to delete (read-only): leave the rest as it is
+        freed += size
+    return freed
+
+
+def touch(path: Path) -> None:
+    """Mark a file as used now (eviction deletes the least recently used first)."""
+    try:
+        os.utime(path)
+    except OSError:
+        pass  # a read-only cache: eviction cannot delete there either
+
+
 def cache_dir() -> Path | None:
-    """The cache directory (default `runs/envs` of the working directory), or None if off."""
+    """The cache directory (default: `default_dir()`), or None if off."""
     value = os.environ.get(ENV_VAR)
     if value is None:
-        return DEFAULT_DIR
+        return default_dir()
     if not value.strip() or value.strip().lower() in OFF:
         return None
     return Path(value)
@@ -127,9 +198,9 @@ def load(directory: Path, expected: dict[str, Any], *, verify: bool = True,
     """
     side, magnitudes = expected["side"], expected["magnitudes"]
     size = file_size(side, magnitudes)
+    path = path_for(directory, expected["name"], expected["seed"], expected["draw"])
     try:
-        with open(path_for(directory, expected["name"], expected["seed"], expected["draw"]),
-                  "rb") as file:
+        with open(path, "rb") as file:
             header = _parse_header(file.read(HEADER_SIZE))
             if (header is None or {k: header.get(k) for k in expected} != expected
                     or (crc32 is not None and header.get("crc32") != crc32)
@@ -140,6 +211,7 @@ def load(directory: Path, expected: dict[str, Any], *, verify: bool = True,
         return None
     if verify and zlib.crc32(memoryview(data)[HEADER_SIZE:]) != header.get("crc32"):
         return None
+    touch(path)
     cells = side * side * magnitudes
     satisfaction = np.frombuffer(data, np.float64, cells, HEADER_SIZE)
     pref_ids = np.frombuffer(data, np.int64, magnitudes, HEADER_SIZE + 8 * cells)

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from agent import SUITE, _environment, _envstore, make_environment
+from agent import SUITE, ConfigError, _environment, _envstore, make_environment
 from agent._environment import build_environment, clear_cache, parse_name, prepare_environments
 
 SEED = 31
@@ -90,7 +90,7 @@ def test_a_fresh_process_maps_the_files_instead_of_building(cache):
     prepare_environments(SUITE, seed=SEED, draws=[0])
     files = sorted(p.name for p in cache.iterdir())
     assert files == sorted(f"s{SEED}-d0-{n}.env" for n in SUITE)
-    stamps = {p.name: p.stat().st_mtime_ns for p in cache.iterdir()}
+    stamps = {p.name: p.stat().st_ino for p in cache.iterdir()}  # a rewrite is a new file
     for name in SUITE:
         side, m = parse_name(name)
         assert (cache / f"s{SEED}-d0-{name}.env").stat().st_size == _envstore.file_size(side, m)
@@ -100,7 +100,7 @@ def test_a_fresh_process_maps_the_files_instead_of_building(cache):
         env = make_environment(name, seed=SEED)
         assert is_mapped(env.satisfaction)
         assert_plain(env, name)
-    assert stamps == {p.name: p.stat().st_mtime_ns for p in cache.iterdir()}  # nothing rewritten
+    assert stamps == {p.name: p.stat().st_ino for p in cache.iterdir()}  # nothing rewritten
 
 
 def _flip_a_data_byte(path):
@@ -242,17 +242,59 @@ def test_cache_off_writes_nothing(tmp_path, monkeypatch, cache):
 def test_cache_directory_setting(monkeypatch, value):
     if value is None:
         monkeypatch.delenv(_envstore.ENV_VAR, raising=False)
-        assert _envstore.cache_dir() == _envstore.DEFAULT_DIR
+        assert _envstore.cache_dir() == _envstore.default_dir()
     else:
         monkeypatch.setenv(_envstore.ENV_VAR, value)
         assert _envstore.cache_dir() is None
 
 
-def test_default_location_is_runs_envs_of_the_working_directory(tmp_path, monkeypatch, cache):
-    monkeypatch.chdir(tmp_path)
+def test_default_location_is_the_user_cache_folder(tmp_path, monkeypatch, cache):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))  # what platformdirs reads here
     monkeypatch.delenv(_envstore.ENV_VAR)
     make_environment("ES20M5", seed=SEED)
-    assert [p.name for p in (tmp_path / "runs" / "envs").iterdir()] == [f"s{SEED}-d0-ES20M5.env"]
+    folder = tmp_path / "xdg" / "gw-tune" / "envs"
+    assert [p.name for p in folder.iterdir()] == [f"s{SEED}-d0-ES20M5.env"]
+
+
+@pytest.mark.parametrize("value, size", [(None, 4 << 30), ("4GiB", 4 << 30), ("500MB", 500 * 10**6),
+                                         ("1000", 1000), ("0", 0), ("1.5 GiB", 3 << 29)])
+def test_cache_size_setting(monkeypatch, value, size):
+    if value is None:
+        monkeypatch.delenv(_envstore.SIZE_VAR, raising=False)
+    else:
+        monkeypatch.setenv(_envstore.SIZE_VAR, value)
+    assert _envstore.size_limit() == size
+
+
+@pytest.mark.parametrize("value", ["lots", "-1GB", "4 parsecs", "nan"])
+def test_bad_cache_size_is_a_config_error_naming_the_variable(monkeypatch, value):
+    monkeypatch.setenv(_envstore.SIZE_VAR, value)
+    with pytest.raises(ConfigError, match=r"GW_TUNE_ENV_CACHE_SIZE: must be a size"):
+        _envstore.size_limit()
+
+
+def test_the_cache_keeps_within_its_cap_least_recently_used_first(cache, monkeypatch):
+    one_draw = sum(_envstore.file_size(*parse_name(n)) for n in SUITE)
+    monkeypatch.setenv(_envstore.SIZE_VAR, str(2 * one_draw))
+    prepare_environments(SUITE, seed=SEED, draws=[0])
+    prepare_environments(SUITE, seed=SEED, draws=[1])
+    clear_cache()
+    prepare_environments(SUITE, seed=SEED, draws=[0])  # used again: now the newest
+    clear_cache()
+    prepare_environments(SUITE, seed=SEED, draws=[2])  # over the cap: draw 1 goes
+    files = {p.name for p in cache.iterdir()}
+    assert {int(n.split("-")[1][1:]) for n in files} == {0, 2}
+    assert sum(p.stat().st_size for p in cache.iterdir()) <= 2 * one_draw
+    for draw in (0, 2):  # what stayed is still valid
+        assert all(valid(cache, name, draw) for name in SUITE)
+
+
+def test_a_zero_cap_keeps_no_file_but_builds_correctly(cache, monkeypatch):
+    monkeypatch.setenv(_envstore.SIZE_VAR, "0")
+    prepare_environments(SUITE, seed=SEED, draws=[0, 1])
+    assert list(cache.iterdir()) == []
+    for name in SUITE:
+        assert_plain(make_environment(name, seed=SEED, draw=1), name, draw=1)
 
 
 def test_stale_temporaries_are_removed_and_fresh_ones_kept(cache):
