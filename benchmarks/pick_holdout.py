@@ -1,11 +1,13 @@
-"""Does the exported pick beat paper-final on draws no study used? (README, "Picks on fresh draws")
+"""Does the exported pick beat paper-final on draws no study used? (docs/tuning.md, "Picks")
 
 For each sampler seed, the README's main job — `gw-tune --study final --trials 200` (search with
-its default `--workers auto`, then the confirmation race), in a fresh temporary journal — and
-then the race's pick, and for comparison the search's own rule-based pick (what `--no-confirm`
-exports), against paper-final on held-out draws, paired over draws with 95 % t intervals:
+its default `--workers auto`, then the confirmation race), in a fresh journal — and then the
+race's pick, and for comparison the search's own rule-based pick (what `--no-confirm` exports),
+against paper-final on fresh draws, paired over draws with 95 % t intervals. The fresh draws are
+numbered from 300,000: no search (0 …), race (100,000 …) or held-out test (200,000 …) uses them.
 
-    python benchmarks/pick_holdout.py                   # seeds 0 1 2, 30 held-out draws
+    python benchmarks/pick_holdout.py                   # seeds 0 1 2, 200 fresh draws
+    python benchmarks/pick_holdout.py --seeds 0 --trials 1000
     python benchmarks/pick_holdout.py --seeds 0 --draws 10 --trials 50 --json
 """
 
@@ -23,15 +25,20 @@ import optuna
 from reports import choose, validate
 from tuning import load_study, parse_study, resolve_workers, run_race, run_study, trial_params
 
+FRESH_FIRST_DRAW = 300_000
 
-def one_seed(seed: int, trials: int, draws: int, study: str, workers: int) -> dict:
+
+def one_seed(seed: int, trials: int, draws: int, study: str, workers: int,
+             keep: Path | None = None) -> dict:
     base = load_study(study)
     data = base.to_dict()
     data["sampler"]["seed"] = seed
     data["name"] = f"{base.name}-seed{seed}"
     spec = parse_study(data, source=f"{study} (sampler seed {seed})")
     with tempfile.TemporaryDirectory() as tmp:
-        storage = str(Path(tmp) / "bench.journal")
+        folder = keep or Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        storage = str(folder / f"{spec.name}-{trials}.journal")
         t0 = time.perf_counter()
         result = run_study(spec, storage_url=storage, trials=trials, workers=workers)
         t1 = time.perf_counter()
@@ -42,7 +49,7 @@ def one_seed(seed: int, trials: int, draws: int, study: str, workers: int) -> di
                "ratio": (t2 - t0) / (t1 - t0), "pick": pick.trial, "confident": pick.confident,
                "race_blocks": race.blocks_run, "unconfirmed": unconfirmed.number}
         for label, trial in (("race", result.study.trials[pick.trial]), ("rule", unconfirmed)):
-            check = validate(spec, trial_params(trial), draws=draws)
+            check = validate(spec, trial_params(trial), draws=draws, first_draw=FRESH_FIRST_DRAW)
             diff = check.differences.set_index("metric")
             rates = check.death_rates.set_index("set")
             for metric in ("MH", "MWG"):
@@ -64,8 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--trials", type=int, default=200)
-    parser.add_argument("--draws", type=int, default=30, help="held-out draws (default: 30)")
-    parser.add_argument("--study", default="final")
+    parser.add_argument("--draws", type=int, default=200, help="fresh draws (default: 200)")
+    parser.add_argument("--study", default="final", help="a shipped study's name or a YAML file")
+    parser.add_argument("--keep", type=Path, help="keep each seed's journal in this folder")
     parser.add_argument("--workers", default="auto",
                         help="evaluators, as gw-tune's --workers (default: auto, its default)")
     parser.add_argument("--json", action="store_true")
@@ -74,12 +82,12 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for seed in args.seeds:
         rows.append(one_seed(seed, args.trials, args.draws, args.study,
-                             resolve_workers(args.workers)))
+                             resolve_workers(args.workers), args.keep))
         print(f"seed {seed} done", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(rows, indent=2, default=str))
         return 0
-    print(f"Held-out: {args.draws} draws x 9 environments; pick − paper-final, paired over draws, "
+    print(f"Fresh: {args.draws} draws x 9 environments; pick − paper-final, paired over draws, "
           f"95 % t interval (✓ better, ✗ worse)\n")
     print("| seed | pick | MH | MWG | deaths pick / paper-final | search | race | total ÷ search |")
     print("|---|---|---|---|---|---|---|---|")

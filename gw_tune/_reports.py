@@ -49,11 +49,12 @@ def cmd_report(args: argparse.Namespace) -> int:
 @command
 def cmd_validate(args: argparse.Namespace) -> int:
     """Re-run the chosen set and the paper's sets on fresh draws the study never used."""
-    from reports import validate
-    from tuning import trial_params
+    from reports import check_draws, held_out_test
 
     study, spec, chosen = _stored(args)
-    result = validate(spec, trial_params(chosen), draws=args.draws, seed=args.seed)
+    check_draws(args.draws)
+    result = held_out_test(study, spec, chosen.number, draws=args.draws, seed=args.seed,
+                           log=lambda m: log(args, m))
     log(args, f"study `{study.study_name}`, trial {chosen.number}: held-out draws "
         f"{result.draws[0]}-{result.draws[-1]} of seed {result.seed} (the search used draws 0-"
         f"{spec.suite.draws - 1}, the confirmation race draws from 100000)")
@@ -62,7 +63,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
                 "per_draw": result.per_draw.to_dict(orient="records"),
                 "differences": result.differences.to_dict(orient="records"),
                 "death_rates": result.death_rates.to_dict(orient="records"),
-                "sentence": result.sentence}, lambda: _validation_table(result))
+                "sentence": result.sentence, "headline": result.headline()},
+         lambda: _validation_table(result), rows=result.per_draw)
     return 0
 
 
@@ -70,12 +72,12 @@ def _validation_table(result: Any) -> None:
     import pandas as pd
 
     with pd.option_context("display.width", 200, "display.max_columns", 20):
-        print(result.per_draw.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-        print("\nchosen − paper-final, paired over draws (two-sided t-test, 95 % CI):")
+        print("chosen − paper-final, paired over draws (two-sided t-test, 95 % CI; detectable: "
+              "the difference these draws find at 80 % power; per draw: --format csv):")
         print(result.differences.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
         print("\ndeath rates (exact 95 % CI):")
         print(result.death_rates.to_string(index=False, float_format=lambda x: f"{x:.4f}"))
-    print(f"\n{result.sentence}")
+    print(f"\n{result.sentence}\n\n{result.headline()}")
 
 
 @command

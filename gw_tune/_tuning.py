@@ -51,14 +51,31 @@ def cmd_run(args: argparse.Namespace) -> int:
                            f"trials; last failure: {result.last_failure}")
     if not args.no_confirm:
         try:
-            _confirm(args, spec, result.study, blocks=None)
+            pick = _confirm(args, spec, result.study, blocks=None)
         except NothingToConfirm as exc:  # the search itself is done: say so, and no pick
             log(args, f"no confirmation race: {exc}")
+            return 0
+        _held_out(args, spec, result.study, pick.trial)
     return 0
 
 
-def _confirm(args: argparse.Namespace, spec: Any, study: Any, *, blocks: int | None) -> None:
-    """Run (or resume) the confirmation race and print its pick."""
+def _held_out(args: argparse.Namespace, spec: Any, study: Any, trial: int) -> None:
+    """The pick's held-out test against paper-final (stored), and its headline."""
+    from reports import held_out_test
+
+    start = time.perf_counter()
+    try:
+        test = held_out_test(study, spec, trial, log=lambda m: log(args, m))
+    except KeyboardInterrupt:
+        print("Error: interrupted during the held-out test; the study and its pick are stored: "
+              "run the same command to continue", file=sys.stderr)
+        raise SystemExit(130) from None
+    log(args, f"held-out test: {len(test.draws)} draws, {time.perf_counter() - start:.1f} s")
+    print(test.headline())
+
+
+def _confirm(args: argparse.Namespace, spec: Any, study: Any, *, blocks: int | None) -> Any:
+    """Run (or resume) the confirmation race, print its pick and return it."""
     from tuning import run_race
 
     start = time.perf_counter()
@@ -72,6 +89,7 @@ def _confirm(args: argparse.Namespace, spec: Any, study: Any, *, blocks: int | N
         f"{time.perf_counter() - start:.1f} s")
     caveat = "" if pick.confident else " — NOT confidently within the constraints"
     print(f"pick: trial {pick.trial} of study `{spec.name}` ({pick.reason}){caveat}")
+    return pick
 
 
 @command
@@ -113,6 +131,8 @@ def _show_table(info: dict[str, Any]) -> None:
     counts = ", ".join(f"{k} {v}" for k, v in info["counts"].items() if v)
     objectives = ", ".join(f"{m} ({d})" for m, d in zip(info["metrics"] or [], info["directions"],
                                                          strict=False))
+    if info.get("headline"):
+        print(f"{info['headline']}\n")
     print(f"study        {info['study']}\nfingerprint  {info['fingerprint']}\n"
           f"objectives   {objectives}\n"
           f"trials       {counts}\n"

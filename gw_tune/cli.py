@@ -80,8 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _subcommand(sub, "validate", cmd_validate)
     options.add_stored_study(p, trial=True)
-    p.add_argument("--draws", type=int, default=20, metavar="D",
-                   help="held-out draws of the environments (default: 20)")
+    p.add_argument("--draws", type=int, default=200, metavar="D",  # reports.DEFAULT_DRAWS
+                   help="held-out draws of the environments (default: 200; the test is "
+                        "stored in the study and read back the next time)")
     p.add_argument("--seed", type=int, metavar="S",
                    help="suite seed of the held-out draws (default: the study's; the held-out "
                         "draws are numbered from 200000 either way)")

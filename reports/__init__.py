@@ -18,11 +18,12 @@ from reports._paper import published_table
 from reports._report import Report, write_report
 from reports._selection import NoFeasibleTrial, choice_text, choose
 from reports._tables import PAPER_COLUMNS, paper_table
-from reports._validate import DEFAULT_DRAWS, Validation, check_draws, validate
+from reports._validate import DEFAULT_DRAWS, Validation, check_draws, held_out_test, validate
 
 __all__ = ["DEFAULT_DRAWS", "PAPER_COLUMNS", "Ablation", "CompareEntry", "NoFeasibleTrial",
            "RefusedOutput", "Report", "Validation", "ablate", "ablation_table",
            "analyse_benchmark", "check_draws", "check_variants", "choice_text", "choose",
-           "compare", "comparison_labels", "export_document", "load_benchmark", "paper_table",
+           "compare", "comparison_labels", "export_document", "held_out_test", "load_benchmark",
+           "paper_table",
            "published_table", "run_benchmark", "validate", "write_ablation", "write_benchmark",
            "write_comparison", "write_export", "write_report"]

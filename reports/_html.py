@@ -17,6 +17,8 @@ main { max-width: 1100px; margin: 0 auto; padding: 1.5rem 2rem 4rem; background:
 h1 { margin-bottom: .2rem; } h2 { border-bottom: 2px solid #ddd; padding-bottom: .2rem;
 margin-top: 2.2rem; } h3 { margin: 1.2rem 0 .4rem; font-size: 1rem; }
 nav a { margin-right: .9rem; } p.note { color: #555; font-size: .9rem; }
+p.headline { font-size: 1.05rem; font-weight: 600; background: #eef5ee; padding: .6rem .8rem;
+             border-left: 4px solid #4a7; }
 img { max-width: 100%; height: auto; display: block; margin: .6rem 0; border: 1px solid #eee; }
 .scroll { overflow-x: auto; max-width: 100%; }
 .tall { max-height: 32rem; overflow-y: auto; }
@@ -89,10 +91,12 @@ def _formatter(digits: int) -> Callable[[object], str]:
     return format_cell
 
 
-def page(title: str, subtitle: str, sections: list[Section]) -> str:
+def page(title: str, subtitle: str, sections: list[Section], headline: str = "") -> str:
+    """The whole page; `headline`, if given, is the one-sentence answer under the title."""
     nav = " ".join(f'<a href="#{s.id}">{html.escape(s.title)}</a>' for s in sections)
+    answer = f'<p id="headline" class="headline">{html.escape(headline)}</p>' if headline else ""
     return (f"<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">"
             f"<title>{html.escape(title)}</title><style>{STYLE}</style></head>\n<body><main>\n"
-            f"<h1>{html.escape(title)}</h1><p>{html.escape(subtitle)}</p><nav>{nav}</nav>\n"
+            f"<h1>{html.escape(title)}</h1>{answer}<p>{html.escape(subtitle)}</p><nav>{nav}</nav>\n"
             + "\n".join(s.render() for s in sections) + "\n</main></body></html>\n")

@@ -30,7 +30,7 @@ from reports._data import (
 from reports._files import spreadsheet_safe, write_text, write_with
 from reports._html import Section, page, table_html
 from reports._selection import choice_text
-from reports._validate import DEFAULT_DRAWS, Validation, validate
+from reports._validate import DEFAULT_DRAWS, Validation, held_out_test
 from tuning import (
     Race,
     StudySpec,
@@ -116,8 +116,7 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
                           f"(NI {run.NI}, MH {run.MH:.2f})"),
         "path.png")
 
-    log(f"testing on {validation_draws} held-out draws")
-    check = validate(spec, chosen_params, draws=validation_draws)
+    check = held_out_test(study, spec, chosen.number, draws=validation_draws, log=log)
     csv(check.per_draw, "validation_per_draw.csv")
     csv(check.differences, "validation_differences.csv")
     csv(check.death_rates, "validation_death_rates.csv")
@@ -134,7 +133,7 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
                             if section.id == "validation") + 1
     sections.insert(after_validation, ablation.section)
     write_text(out / "index.html", page(f"gw-tune report: study {study.study_name}",
-                                        spec.description, sections))
+                                        spec.description, sections, headline=check.headline()))
     files.append("index.html")
     return Report(out, files, chosen, notes)
 
@@ -234,9 +233,10 @@ def _sections(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, trial_o
               f"{len(check.draws)} per-draw means at 95 %; better in every objective is an "
               f"intersection–union claim, so each test at 5 % keeps it at 5 %. Death rates with "
               f"exact (Clopper–Pearson) 95 % intervals.", note=True)
-        .table(diff, "t-validation-differences", caption="chosen − paper-final")
+        .table(diff, "t-validation-differences", caption="chosen − paper-final (detectable: the "
+               "difference these draws find at 80 % power)")
         .table(check.death_rates, "t-validation-deaths", caption="Death rates")
-        .table(check.per_draw, "t-validation-per-draw", caption="Per draw"),
+        .text("Every draw's means, per set: validation_per_draw.csv.", note=True),
         Section("history", "History")
         .image("history.png", "Objective values per trial and hypervolume of the feasible front")
         .text("Dots: each trial's value; red steps: the best feasible value so far; green: "

@@ -32,12 +32,14 @@ from tuning._schema import (
                          fail_reason,
                          runs_frame,
                          stored_fingerprint,
+                         stored_holdout,
                          stored_pick,
                          stored_spec,
                          trial_params,
                          trial_with_params,
                          wall_time,
                          write_benchmark_record,
+                         write_holdout,
 )
 from tuning._spec import (
                          CONFIRM_FIRST_DRAW,
@@ -69,8 +71,8 @@ __all__ = [
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
     "baseline_trial", "baseline_trials", "benchmark_record", "describe", "fail_reason",
     "feasible", "list_studies", "load", "metric_names", "open_storage", "runs_frame",
-    "stored_fingerprint", "stored_pick", "stored_spec", "summary", "trial_params",
-    "trial_with_params", "wall_time", "write_benchmark_record",
+    "stored_fingerprint", "stored_holdout", "stored_pick", "stored_spec", "summary",
+    "trial_params", "trial_with_params", "wall_time", "write_benchmark_record", "write_holdout",
     # statistics
     "holm", "holm_adjusted", "paired", "rate_bounds", "rate_interval",
 ]

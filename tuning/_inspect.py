@@ -79,6 +79,8 @@ def summary(study: optuna.Study) -> dict[str, Any]:
     counts["feasible"] = sum(feasible(t) for t in trials)
     attrs = study.user_attrs
     front = sorted(study.best_trials, key=lambda t: t.number)
+    pick = schema.pick_record(attrs)
+    test = schema.latest_holdout(attrs, pick["trial"]) if pick else None
     return {
         "study": study.study_name,
         "fingerprint": schema.stored_fingerprint(attrs),
@@ -89,5 +91,6 @@ def summary(study: optuna.Study) -> dict[str, Any]:
         "provenance": schema.stored_provenance(attrs),
         "sessions": schema.sessions(attrs),
         "pareto": [trial_row(study, t) for t in front],
-        "pick": schema.pick_record(attrs),
+        "pick": pick,
+        "headline": test.get("headline") if test else None,
     }

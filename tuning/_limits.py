@@ -46,15 +46,16 @@ def check_name(name: str, *, where: str = "study") -> str:
     return name
 
 
-def check_options(envs: Iterable[str], draws: int, seed: int) -> None:
-    """A command's `--envs`, `--draws` and `--seed` within the limits a study file must keep."""
-    check_suite(envs, draws, seed, option_error, prefix="--")
+def check_options(envs: Iterable[str], draws: int, seed: int, at_once: int | None = None) -> None:
+    """A command's `--envs`, `--draws` and `--seed` within the limits a study file must keep;
+    `at_once`: the draws it holds in memory at a time (default: all)."""
+    check_suite(envs, draws, seed, option_error, prefix="--", at_once=at_once)
 
 
 def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail,
-                prefix: str = "suite.") -> None:
+                prefix: str = "suite.", at_once: int | None = None) -> None:
     """Names, draws, environment sizes and seed within their limits, and memory for the
-    environments."""
+    environments (of `at_once` draws, for a caller that builds and runs them in chunks)."""
     envs = list(envs)
     if not envs or len(envs) > MAX_ENVS or len(set(envs)) != len(envs):
         raise fail(f"{prefix}envs", f"must list 1 to {MAX_ENVS} environments, each once")
@@ -72,7 +73,7 @@ def check_suite(envs: Iterable[str], draws: int, seed: int, fail: Fail,
         raise fail(f"{prefix}draws", f"must be between 1 and {MAX_DRAWS}, got {draws}")
     if not 0 <= seed <= MAX_SEED:
         raise fail(f"{prefix}seed", f"must be between 0 and {MAX_SEED}, got {seed}")
-    need, have = suite_bytes(envs, draws), available_memory()
+    need, have = suite_bytes(envs, min(draws, at_once or draws)), available_memory()
     if have is not None and need > MEMORY_SHARE * have:
         raise fail(f"{prefix}draws", f"{draws} draws of {len(envs)} environments need about "
                    f"{need / 2**30:.1f} GiB for the environments; this machine has "

@@ -15,6 +15,9 @@ Study attrs:
     race:<id>:meta       a confirmation race: settings, reference, candidates, complete_at_start
     race:<id>:block:<b>  its block b: the draws and every candidate's runs
     pick                 the last finished race's pick (`Pick`)
+    holdout:<t>:<s>:<n>  the held-out test of trial t on n draws of suite seed s (`reports.
+                         _validate.Validation.to_record`: per-draw means, differences, death
+                         rates, the sentence and the headline)
     benchmark:<c>        in a study of a tuner benchmark (`reports._benchmark`): its record at
                          checkpoint c (the pick, the race's runs, the held-out test)
 
@@ -59,6 +62,7 @@ SESSION_WORKERS = "workers"  # in a session record: the worker ids of that sessi
 RACE_PREFIX = "race:"
 ATTR_PICK = "pick"
 BENCHMARK_PREFIX = "benchmark:"
+HOLDOUT_PREFIX = "holdout:"
 
 ATTR_WORKER = "worker"
 ATTR_PARAMS = "agent_params"
@@ -359,6 +363,36 @@ def race_blocks(study: optuna.Study, race: str) -> list[dict[str, Any]]:
 
 def write_race_block(study: optuna.Study, race: str, number: int, block: dict[str, Any]) -> None:
     study.set_user_attr(_race_key(race, f"block:{number}"), block)
+
+
+def _holdout_key(trial: int, seed: int, draws: int) -> str:
+    return f"{HOLDOUT_PREFIX}{trial}:{seed}:{draws}"
+
+
+def stored_holdout(study: optuna.Study, trial: int, seed: int,
+                   draws: int) -> dict[str, Any] | None:
+    """The stored held-out test of `trial` on `draws` draws of suite seed `seed`, if any."""
+    return holdout_record(study.user_attrs, trial, seed, draws)
+
+
+def holdout_record(attrs: dict[str, Any], trial: int, seed: int,
+                   draws: int) -> dict[str, Any] | None:
+    record = attrs.get(_holdout_key(trial, seed, draws))
+    return record if isinstance(record, dict) else None
+
+
+def latest_holdout(attrs: dict[str, Any], trial: int) -> dict[str, Any] | None:
+    """The held-out test of `trial` on the most draws (any seed), if the study holds one."""
+    prefix = f"{HOLDOUT_PREFIX}{trial}:"
+    keys = [k for k in attrs if k.startswith(prefix) and isinstance(attrs[k], dict)]
+    if not keys:
+        return None
+    return attrs[max(keys, key=lambda k: (int(k.rsplit(":", 1)[1]), k))]
+
+
+def write_holdout(study: optuna.Study, trial: int, seed: int, draws: int,
+                  record: dict[str, Any]) -> None:
+    study.set_user_attr(_holdout_key(trial, seed, draws), record)
 
 
 def pick_record(attrs: dict[str, Any]) -> dict[str, Any] | None:

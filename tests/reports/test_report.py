@@ -11,7 +11,7 @@ import pytest
 import scipy.stats
 
 from agent import METRICS, Params
-from reports import choose, paper_table, published_table
+from reports import DEFAULT_DRAWS, choose, paper_table, published_table
 from reports._curves import alive_average
 from reports._hypervolume import hypervolume_2d, hypervolume_history
 from tuning import (
@@ -161,8 +161,9 @@ def test_selection_rules_and_override(made):
 def test_validation_uses_held_out_draws(made):
     per_draw = read(made, "validation_per_draw.csv")
     assert set(per_draw["set"]) == {"chosen", "initial", "paper-final"}
-    # 20 by default, numbered from 200000: after the search's and the race's (from 100000).
-    assert sorted(set(per_draw["draw"])) == list(range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + 20))
+    # 200 by default, numbered from 200000: after the search's and the race's (from 100000).
+    assert sorted(set(per_draw["draw"])) == list(range(HOLDOUT_FIRST_DRAW,
+                                                       HOLDOUT_FIRST_DRAW + DEFAULT_DRAWS))
     confirmation = read(made, "confirmation.csv")
     assert (confirmation["draws"] <= HOLDOUT_FIRST_DRAW - CONFIRM_FIRST_DRAW).all()
     diff = read(made, "validation_differences.csv").set_index("metric")
