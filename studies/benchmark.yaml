@@ -17,4 +17,5 @@ options:
 # keeps the shipped benchmark near 15 minutes on 2 cores (measured: README).
 confirm:
   candidates: 12
+  block: 5
   blocks: 4

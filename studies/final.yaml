@@ -37,10 +37,10 @@ selection:            # only for a study whose confirmation race was skipped (--
   rule: mh-margin
   margin: 0.05
 confirm:
-  candidates: 30      # cheap: the race's cost is building the draws' worlds, not the runs (12 gave
-                      # the same pick for seeds 0 and 1 and a worse one for seed 2)
-  block: 5            # 45 runs per candidate per block
-  blocks: 6           # 30 draws at most: about 0.5x the search's own time
+  candidates: 30      # from the whole study, ranked by their paired score on the search draws
+  block: 10           # 90 runs per candidate per block
+  blocks: 10          # up to 100 draws: a difference of 0.05 needs about that many to be seen
+  finalists: 3        # halving from block 2 on: 31 → 16 → 8 → 4 → 3, then to the budget
   confidence: 0.95
   reference: paper-final
 

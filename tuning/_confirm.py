@@ -81,6 +81,8 @@ class Race:
     blocks_run: int
     complete_at_start: int
     finished: bool = False
+    rules: int = 1
+    """Which rules the race runs under (`RULES`)."""
 
     def entry(self, trial: int) -> Entry:
         return next(e for e in self.entries if e.trial == trial)
@@ -88,6 +90,11 @@ class Race:
     @property
     def alive(self) -> list[Entry]:
         return [e for e in self.entries if e.dropped_at is None]
+
+    @property
+    def contenders(self) -> list[Entry]:
+        """The candidates still in, the reference left out (it runs every block to the end)."""
+        return [e for e in self.alive if e.trial != self.reference]
 
 
 # ----------------------------------------------------------------------------- candidates
@@ -140,7 +147,8 @@ def select_candidates(study: optuna.Study, spec: StudySpec) -> tuple[list[Candid
     pool = []
     for t in complete:
         key = json.dumps(t.params, sort_keys=True)
-        if schema.baseline_name(t) or key in seen or any(v > 0 for v in t.constraints.values()):
+        broken = any(t.constraints.get(name, 0.0) > 0 for name in spec.constraints)
+        if schema.baseline_name(t) or key in seen or broken:
             continue
         seen.add(key)
         pool.append(t)
@@ -171,8 +179,14 @@ def _race_id(candidates: list[Candidate], reference: int | None, settings: Confi
     state gives the same race, so a resumed or repeated command continues it."""
     text = json.dumps({"candidates": [c.trial for c in candidates], "reference": reference,
                        "settings": {**dataclasses.asdict(settings), "blocks": None},
-                       "fingerprint": spec.fingerprint}, sort_keys=True)
+                       "fingerprint": spec.fingerprint, "rules": RULES}, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+RULES = 2
+"""The race's rules, stored with it: 1 dropped only dominated candidates and picked the best
+score; 2 adds the worst-objective drop and the halving, and picks by lower confidence bound. A
+stored race replays under the rules it ran with."""
 
 
 def replay(spec: StudySpec, meta: dict[str, Any], blocks: list[dict[str, Any]],
@@ -181,7 +195,8 @@ def replay(spec: StudySpec, meta: dict[str, Any], blocks: list[dict[str, Any]],
     block by block, so they never depend on when or where the blocks ran."""
     settings = ConfirmSpec(**{**meta["settings"], "blocks": budget})
     entries = [Entry(Candidate(**c), pd.DataFrame()) for c in meta["candidates"]]
-    race = Race(meta["id"], settings, entries, meta["reference"], 0, meta["complete_at_start"])
+    race = Race(meta["id"], settings, entries, meta["reference"], 0, meta["complete_at_start"],
+                rules=int(meta.get("rules", 1)))
     for number, block in enumerate(blocks, start=1):
         for entry in race.alive:
             runs = pd.DataFrame(block["runs"][str(entry.trial)])
@@ -197,7 +212,7 @@ def replay(spec: StudySpec, meta: dict[str, Any], blocks: list[dict[str, Any]],
 
 def _decided(race: Race) -> bool:
     """One candidate (besides the reference, which always runs) is left, after at least a block."""
-    return race.blocks_run >= 1 and len([e for e in race.alive if e.trial != race.reference]) <= 1
+    return race.blocks_run >= 1 and len(race.contenders) <= 1
 
 
 def _yardstick(race: Race) -> pd.DataFrame:
@@ -207,11 +222,12 @@ def _yardstick(race: Race) -> pd.DataFrame:
 
 
 def _eliminate(spec: StudySpec, race: Race, block: int) -> None:
-    """After a block: drop the candidates confidently breaking a constraint, then those the leader
-    significantly dominates; each a Holm family at level 1 − confidence over that block's tests."""
+    """After a block: drop the candidates confidently breaking a constraint; then (rules 2) those
+    the leader beats in their own worst objective, and the lowest scores beyond the halving cap;
+    (rules 1) those the leader dominates. Each test family is Holm's at level 1 − confidence."""
     alpha = 1.0 - race.settings.confidence
     _update_scores(spec, race)
-    contenders = [e for e in race.alive if e.trial != race.reference]
+    contenders = race.contenders
     broken = [_constraint_p(spec, e) for e in contenders]
     drops = holm([p for p, _ in broken], alpha)
     if all(drops) and race.reference is None:  # keep them all: the verdict needs one to pick
@@ -221,10 +237,29 @@ def _eliminate(spec: StudySpec, race: Race, block: int) -> None:
             entry.dropped_at, entry.reason = block, why
     leader = max(race.alive, key=lambda e: (e.score, -e.trial))
     others = [e for e in race.alive if e.trial not in (race.reference, leader.trial)]
-    pvalues = [_dominated_p(spec, leader, e) for e in others]
-    for entry, drop in zip(others, holm(pvalues, alpha), strict=True):
+    if race.rules == 1:
+        tests = [(_dominated_p(spec, leader, e), f"dominated by trial {leader.trial}")
+                 for e in others]
+    else:
+        tests = [_beaten_p(spec, race, leader, e) for e in others]
+    for entry, (_, why), drop in zip(others, tests, holm([p for p, _ in tests], alpha),
+                                     strict=True):
         if drop:
-            entry.dropped_at, entry.reason = block, f"dominated by trial {leader.trial}"
+            entry.dropped_at, entry.reason = block, why
+    if race.rules >= 2:
+        _halve(race, block)
+
+
+def _halve(race: Race, block: int) -> None:
+    """Successive halving: after block b at most max(finalists, ⌈K / 2^(b−1)⌉) of the K
+    contenders that entered stay, the best by score (the first block cuts nothing: one block of
+    draws is too few to rank near-equal sets), so the later draws go to the few that can win."""
+    entered = len([e for e in race.entries if e.trial != race.reference])
+    cap = max(race.settings.finalists, math.ceil(entered / 2 ** (block - 1)))
+    ranked = sorted(race.contenders, key=lambda e: (-e.score, e.trial))
+    for entry in ranked[cap:]:
+        entry.dropped_at = block
+        entry.reason = f"not among the best {cap} by score (halving)"
 
 
 def _update_scores(spec: StudySpec, race: Race) -> None:
@@ -251,6 +286,19 @@ def _constraint_p(spec: StudySpec, entry: Entry) -> tuple[float, str]:
     return min(1.0, p * len(tests)), why
 
 
+def _beaten_p(spec: StudySpec, race: Race, leader: Entry, entry: Entry) -> tuple[float, str]:
+    """p-value of "the leader is better than `entry` in the objective where `entry` is weakest
+    against the yardstick" (one-sided, paired): its score is set by that objective, so a leader
+    that beats it there leaves it little chance of being picked."""
+    _, against = score(spec, entry.per_draw, _yardstick(race), race.settings.confidence)
+    metric, sign = _signs(spec)[min(range(len(against)), key=lambda i: against[i].t)]
+    common = entry.per_draw.index.intersection(leader.per_draw.index)
+    test = paired(sign * leader.per_draw.loc[common, metric],
+                  sign * entry.per_draw.loc[common, metric])
+    who = "the reference" if leader.trial == race.reference else f"trial {leader.trial}"
+    return test.p_greater(), f"{who} is better in {metric}, its weakest objective"
+
+
 def _dominated_p(spec: StudySpec, leader: Entry, entry: Entry) -> float:
     """p-value of "the leader is better in some objective" when it is nowhere worse, else 1."""
     common = entry.per_draw.index.intersection(leader.per_draw.index)
@@ -274,12 +322,28 @@ def within(spec: StudySpec, entry: Entry, confidence: float) -> bool:
     return True
 
 
+def lower_bound(spec: StudySpec, race: Race, entry: Entry) -> float:
+    """The improvement over the yardstick that `entry` shows with confidence in its weaker
+    objective: min over the objectives of the one-sided lower t bound of the paired difference
+    (positive = better), in the objectives' own units."""
+    against = _yardstick(race)
+    common = entry.per_draw.index.intersection(against.index)
+    bounds = [mean_bounds(sign * (entry.per_draw.loc[common, m] - against.loc[common, m]),
+                          race.settings.confidence)[0] for m, sign in _signs(spec)]
+    return min(bounds)
+
+
 def verdict(spec: StudySpec, race: Race) -> Pick:
-    """Among the candidates still in: the best score of those confidently within the limits; if
-    there is none, the lowest death rate (or the best score, with no death constraint)."""
+    """Among the candidates still in and confidently within the limits: (rules 2) of those better
+    than the reference in every objective's mean, the highest `lower_bound` — not the best point
+    score, whose maximum over near-equal candidates is mostly noise — else the reference;
+    (rules 1) the best score. With none within the limits, the lowest death rate (or the best
+    score, with no death constraint)."""
     alive = race.alive
     confident = [e for e in alive if within(spec, e, race.settings.confidence)]
     draws = len(race.entry(alive[0].trial).per_draw)
+    if confident and race.rules >= 2:
+        return _verdict_by_bound(spec, race, confident, draws)
     if confident:
         best = max(confident, key=lambda e: (e.score, -e.trial))
         reason = (f"the best score of the {len(alive)} candidates left after {race.blocks_run} "
@@ -296,6 +360,27 @@ def verdict(spec: StudySpec, race: Race) -> Pick:
         best = max(alive, key=lambda e: (e.score, -e.trial))
         reason = "no candidate is confidently within the constraints: the pick has the best score"
     return Pick(race.id, best.trial, False, reason, race.blocks_run, draws, race.complete_at_start)
+
+
+def _verdict_by_bound(spec: StudySpec, race: Race, confident: list[Entry], draws: int) -> Pick:
+    better = [e for e in confident if e.trial != race.reference and e.score > 0]
+    in_race = f"{len(race.contenders)} candidate(s) left after {draws} draws"
+    if better:
+        best = max(better, key=lambda e: (lower_bound(spec, race, e), -e.trial))
+        reason = (f"the highest lower {race.settings.confidence:.0%} bound of the improvement in "
+                  f"its weaker objective, of the {in_race} that beat the "
+                  f"{'reference' if race.reference is not None else 'field'} in every objective "
+                  f"and are confidently within the constraints")
+    elif race.reference is not None and any(e.trial == race.reference for e in confident):
+        best = race.entry(race.reference)
+        reason = (f"none of the {in_race} beat the reference in every objective: the pick is "
+                  f"the reference")
+    else:
+        best = max(confident, key=lambda e: (e.score, -e.trial))
+        reason = (f"none of the {in_race} beat the reference in every objective; the pick has "
+                  f"the best score of those confidently within the constraints")
+    return Pick(race.id, best.trial, True, reason, race.blocks_run, draws,
+                race.complete_at_start)
 
 
 # ----------------------------------------------------------------------------- running
@@ -326,7 +411,7 @@ def run_race(spec: StudySpec, study: optuna.Study, *, blocks: int | None = None,
         schema.write_race_meta(study, race_id, {
             "id": race_id, "settings": dataclasses.asdict(settings), "reference": reference,
             "candidates": [dataclasses.asdict(c) for c in candidates],
-            "complete_at_start": complete})
+            "complete_at_start": complete, "rules": RULES})
     race = load_race(study, spec, race_id, settings.blocks)
     assert race is not None
     if race.blocks_run:
@@ -416,6 +501,9 @@ def race_table(spec: StudySpec, study: optuna.Study, race: Race) -> pd.DataFrame
         low, high = rate_bounds(e.deaths, e.runs, confidence)
         row.update({"search deaths": seen.get("deaths"), "deaths": e.deaths, "runs": e.runs,
                     "death rate": e.deaths / max(e.runs, 1), "rate lower": low, "rate upper": high,
-                    "within": within(spec, e, confidence), "score": e.score})
+                    "within": within(spec, e, confidence), "score": e.score,
+                    "lower bound": (lower_bound(spec, race, e)
+                                    if e.trial != race.reference and len(e.per_draw) > 1
+                                    else math.nan)})
         rows.append(row)
     return pd.DataFrame(rows)

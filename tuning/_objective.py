@@ -53,6 +53,24 @@ def constraint_value(spec: StudySpec, name: str, agg: dict[str, float]) -> float
     return excess * runs if name == "deaths" else excess
 
 
+_REFERENCES: dict[tuple[str, str], dict[str, float]] = {}
+
+
+def aim_values(spec: StudySpec, agg: dict[str, float]) -> dict[str, float]:
+    """The `aim` constraints' values for a trial's aggregates: sign · (reference − trial) per
+    objective, on the same search draws (so the difference is the paired one), ≤ 0 when the
+    trial is at least as good as the baseline it aims to beat."""
+    if not spec.aim:
+        return {}
+    key = (spec.fingerprint, spec.aim)
+    if key not in _REFERENCES:  # the baseline's own values: one evaluation per process
+        params = spec.params_from(spec.optuna_values(Params.load(spec.aim)))
+        _REFERENCES[key] = evaluate(spec, params)[1]
+    reference = _REFERENCES[key]
+    return {name: sign * (reference[metric] - agg[metric])
+            for name, (metric, sign) in spec.aim_constraints().items()}
+
+
 def evaluate(spec: StudySpec, params: Params) -> tuple[pd.DataFrame, dict[str, float]]:
     """The study's suite for one parameter set: per-run rows and their aggregates."""
     runs = run_suite(params, iterations=spec.suite.iterations, draws=spec.suite.draws,

@@ -39,7 +39,7 @@ from optuna.storages._heartbeat import BaseHeartbeat
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _schema as schema
-from tuning._objective import constraint_value, evaluate, suggest
+from tuning._objective import aim_values, constraint_value, evaluate, suggest
 from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
 from tuning._spec import StudySpec
@@ -304,6 +304,8 @@ class Search:
             agg = outcome.aggregates
             for name in self.spec.constraints:
                 trial.set_constraint(name, constraint_value(self.spec, name, agg))
+            for name, value in aim_values(self.spec, agg).items():
+                trial.set_constraint(name, value)
             values = [agg[o.metric] for o in self.spec.objectives]
             frozen = self.shadow.tell(trial, values)
             attrs = schema.result_attrs(self.spec.params_from(ticket.values), outcome.runs, agg,

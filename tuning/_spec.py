@@ -40,14 +40,15 @@ TUNABLE: tuple[str, ...] = tuple(n for n in Params.field_names() if n != "iterat
 
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "suite", "fixed", "search", "objectives", "constraints",
-         "sampler", "baselines", "selection", "confirm"),
+         "sampler", "baselines", "selection", "confirm", "aim"),
     "suite": ("envs", "draws", "iterations", "seed"),
     "search.*": ("type", "low", "high", "log", "step", "choices", "above", "max"),
     "objectives[]": ("metric", "direction"),
     "sampler": ("name", "seed", "options"),
     "sampler.options": ("order", "points", "tolerance"),  # `oat`'s; others take Optuna's
     "selection": ("rule", "margin"),
-    "confirm": ("candidates", "block", "blocks", "confidence", "reference"),
+    "confirm": ("candidates", "block", "blocks", "finalists", "confidence", "reference"),
+    "aim": ("beat",),
 }
 """Every key a study file may hold, by section (docs/studies.md documents each: a test checks)."""
 
@@ -120,6 +121,9 @@ class ConfirmSpec:
     """Fresh draws per block: every candidate runs on each, then the losers are dropped."""
     blocks: int = 6
     """The budget: at most this many blocks."""
+    finalists: int = 3
+    """Successive halving's floor: after block b at most max(finalists, ⌈K / 2^(b−1)⌉) of the K
+    entrants stay in; the finalists then run on until decided or the budget is spent."""
     confidence: float = 0.95
     """Of the tests that drop a candidate and of the death-rate bounds."""
     reference: str | None = None
@@ -139,6 +143,10 @@ class StudySpec:
     baselines: tuple[str, ...]
     selection: SelectionSpec
     confirm: ConfirmSpec = ConfirmSpec()
+    aim: str | None = None
+    """A baseline the search aims to beat: a trial no better than it on the search draws in some
+    objective counts as infeasible there (`aim_constraints`), so the sampler concentrates on the
+    region that dominates it. None: the search covers the whole front."""
     path: str = ""
 
     def meaning(self) -> dict[str, Any]:
@@ -152,6 +160,7 @@ class StudySpec:
             "search": [dataclasses.asdict(p) for p in sorted(self.search, key=lambda p: p.name)],
             "objectives": [dataclasses.asdict(o) for o in self.objectives],
             "constraints": dict(sorted(self.constraints.items())),
+            **({"aim": self.aim} if self.aim else {}),  # absent before it existed: same prints
         }))
 
     @property
@@ -175,7 +184,16 @@ class StudySpec:
             "objectives": [dataclasses.asdict(o) for o in self.objectives],
             "constraints": self.constraints, "sampler": dataclasses.asdict(self.sampler),
             "baselines": list(self.baselines), "selection": dataclasses.asdict(self.selection),
-            "confirm": dataclasses.asdict(self.confirm)}))
+            "confirm": dataclasses.asdict(self.confirm),
+            **({"aim": {"beat": self.aim}} if self.aim else {})}))
+
+    def aim_constraints(self) -> dict[str, tuple[str, float]]:
+        """The search's constraints that `aim` adds: name → (objective metric, sign), where the
+        stored value sign · (reference − trial) is ≤ 0 when the trial is at least as good."""
+        if not self.aim:
+            return {}
+        return {f"{o.metric}_vs_{self.aim}": (o.metric, 1.0 if o.direction == "maximize" else -1.0)
+                for o in self.objectives}
 
     @property
     def runs_per_trial(self) -> int:
@@ -261,7 +279,8 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
         sampler=_parse_sampler(c, top.get("sampler", {}), search),
         baselines=baselines,
         selection=_parse_selection(c, top.get("selection", {}), objectives),
-        confirm=_parse_confirm(c, top.get("confirm", {}), baselines), path=source)
+        confirm=_parse_confirm(c, top.get("confirm", {}), baselines),
+        aim=_parse_aim(c, top.get("aim", {}), baselines), path=source)
     _check_corners(c, spec)
     _check_limits(c, spec)
     return spec
@@ -567,10 +586,13 @@ def _parse_confirm(c: _Checker, data: Any, baselines: tuple[str, ...]) -> Confir
     candidates = c.integer(m, "candidates", defaults.candidates, section="confirm", minimum=1)
     block = c.integer(m, "block", defaults.block, section="confirm", minimum=2)
     blocks = c.integer(m, "blocks", defaults.blocks, section="confirm", minimum=1)
+    finalists = c.integer(m, "finalists", defaults.finalists, section="confirm", minimum=1)
     for key, value, cap in (("candidates", candidates, MAX_CANDIDATES),
+                            ("finalists", finalists, MAX_CANDIDATES),
                             ("block", block * blocks, MAX_CONFIRM_DRAWS)):
         if value > cap:
-            what = "`confirm.block × confirm.blocks`" if key == "block" else "`confirm.candidates`"
+            what = ("`confirm.block × confirm.blocks`" if key == "block"
+                    else f"`confirm.{key}`")
             raise c.fail(f"confirm.{key}", f"{what} must be <= {cap}, got {value}")
     confidence = m.get("confidence", defaults.confidence)
     c.number(confidence, "confirm.confidence")
@@ -582,8 +604,18 @@ def _parse_confirm(c: _Checker, data: Any, baselines: tuple[str, ...]) -> Confir
         shown = ", ".join(baselines) or "none"
         raise c.fail("confirm.reference", f"must be one of the study's baselines ({shown}) or "
                      f"null, got {reference!r}{did_you_mean(str(reference), baselines)}")
-    return ConfirmSpec(candidates=candidates, block=block, blocks=blocks,
+    return ConfirmSpec(candidates=candidates, block=block, blocks=blocks, finalists=finalists,
                        confidence=float(confidence), reference=reference)
+
+
+def _parse_aim(c: _Checker, data: Any, baselines: tuple[str, ...]) -> str | None:
+    m = c.mapping(data, "aim")
+    beat = m.get("beat")
+    if beat is not None and beat not in baselines:
+        shown = ", ".join(baselines) or "none"
+        raise c.fail("aim.beat", f"must be one of the study's baselines ({shown}), got "
+                     f"{beat!r}{did_you_mean(str(beat), baselines)}")
+    return beat
 
 
 def _check_corners(c: _Checker, spec: StudySpec) -> None:

@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
+import math
 import re
 import shutil
 import signal
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import scipy.stats
 import yaml
 
+from agent import METRICS
 from tuning import (
     CONFIRM_FIRST_DRAW,
     HOLDOUT_FIRST_DRAW,
@@ -23,7 +27,7 @@ from tuning import (
     run_study,
     stored_pick,
 )
-from tuning._confirm import race_blocks, select_candidates
+from tuning._confirm import RULES, race_blocks, replay, select_candidates, verdict
 from tuning._stats import holm, over_limit_p, paired, rate_bounds
 
 from .conftest import TINY, gw_tune_subprocess
@@ -59,7 +63,7 @@ def raced(tmp_path):
 def test_planted_bad_candidate_is_dropped_in_the_first_block(raced):
     spec, study, race, pick, _ = raced
     planted = next(e for e in race.entries if e.candidate.origin.endswith("planted.yaml"))
-    assert planted.dropped_at == 1 and planted.reason.startswith("dominated by trial")
+    assert planted.dropped_at == 1 and "its weakest objective" in planted.reason
     assert len(planted.per_draw) == spec.confirm.block  # it ran no further block
     assert pick.trial != planted.trial
     survivors = [e for e in race.entries if e.dropped_at is None]
@@ -168,6 +172,8 @@ def _without_mti(blocks: list[dict]) -> list[dict]:
     ({"confirm": {"reference": "paper-finale"}},
      r"`confirm.reference`: must be one of the study's baselines"),
     ({"confirm": {"blocks": 0}}, r"`confirm.blocks`: must be an integer >= 1"),
+    ({"confirm": {"finalists": 0}}, r"`confirm.finalists`: must be an integer >= 1"),
+    ({"confirm": {"finalists": 201}}, r"`confirm.finalists` must be <= 200"),
     ({"confirm": "yes"}, r"`confirm`: must be a mapping"),
     ({"constraints": {"death_rate": 5}}, r"`constraints.death_rate`: is a share of the runs"),
 ])
@@ -234,3 +240,93 @@ def test_select_candidates_without_a_reference(tmp_path):
     assert reference is None
     assert [c.origin for c in candidates][-2:] == ["baseline paper-final",
                                                    f"baseline {spec.baselines[1]}"]
+
+
+# ----------------------------------------------------------------------------- the rules, planted
+
+def _synthetic_race(spec, means: dict[int, tuple[float, float]], *, block: int, blocks: int,
+                    sd: float = 0.25, seed: int = 0, reference: int = 0):
+    """A race replayed from planted blocks: candidate t's per-draw MH and MWG are its means plus
+    noise shared by every candidate on a draw (common random numbers) and noise of its own (a
+    paired difference's sd ≈ 0.35 a draw, as between good sets of the final study)."""
+    rng = np.random.default_rng(seed)
+    settings = {**dataclasses.asdict(spec.confirm), "block": block, "blocks": blocks}
+    meta = {"id": "planted", "settings": settings, "reference": reference,
+            "complete_at_start": len(means), "rules": RULES,
+            "candidates": [{"trial": t, "origin": f"search rank {t}"} for t in means]}
+    stored = []
+    for b in range(blocks):
+        draws = np.arange(b * block, (b + 1) * block)
+        shared = rng.normal(0, sd, size=(len(draws), 2))
+        runs = {}
+        for t, (mh, mwg) in means.items():
+            own = rng.normal(0, sd, size=(len(draws), 2))
+            frame = {"draw": draws.tolist(), "died": [0] * len(draws)}
+            frame.update({m: [0.0] * len(draws) for m in METRICS})
+            frame["MH"] = (mh + shared[:, 0] + own[:, 0]).tolist()
+            frame["MWG"] = (mwg + shared[:, 1] + own[:, 1]).tolist()
+            runs[str(t)] = frame
+        stored.append({"draws": [int(draws[0]), int(draws[-1])], "runs": runs})
+    race = replay(spec, meta, stored, blocks)
+    return race, verdict(spec, race)
+
+
+@pytest.fixture
+def planted_spec(tmp_path):
+    data = race_study(tmp_path)
+    data["constraints"] = {}
+    data["confirm"] = {"candidates": 12, "block": 10, "blocks": 10, "finalists": 3}
+    return parse_study(data, source="race.yaml")
+
+
+def test_near_equal_but_worse_candidate_is_dropped_within_the_budget(planted_spec):
+    # Reference 0; trial 1 better in both by 0.12; trial 2 as good in MH, 0.12 worse in MWG
+    # than trial 1 (no better than the reference there). Over 10 seeded races (the race's power
+    # measured over 100: 95 %) the race drops it within its 100 draws and picks trial 1.
+    means = {0: (9.50, 1.80), 1: (9.62, 1.68), 2: (9.62, 1.80)}
+    races = [_synthetic_race(planted_spec, means, block=10, blocks=10, seed=s) for s in range(10)]
+    assert sum(race.entry(2).dropped_at is not None for race, _ in races) >= 8
+    assert sum(pick.trial == 1 for _, pick in races) >= 8
+
+
+def test_clearly_better_candidate_wins_against_a_field_of_equal_ones(planted_spec):
+    # Twelve equal candidates 0.05 better than the reference in both, one 0.15 better.
+    field = {t: (9.55, 1.75) for t in range(2, 14)}
+    means = {0: (9.50, 1.80), 1: (9.65, 1.65), **field}
+    races = [_synthetic_race(planted_spec, means, block=10, blocks=10, seed=s) for s in range(10)]
+    assert sum(pick.trial == 1 for _, pick in races) >= 8
+    race, pick = races[0]
+    assert len(race.contenders) <= planted_spec.confirm.finalists
+    assert "lower 95% bound" in pick.reason
+
+
+def test_halving_keeps_at_most_the_cap(planted_spec):
+    means = {0: (9.50, 1.80), **{t: (9.55, 1.75) for t in range(1, 13)}}
+    race, _ = _synthetic_race(planted_spec, means, block=10, blocks=3, seed=1)
+    dropped = [e.dropped_at for e in race.entries if e.dropped_at is not None]
+    alive_after = [12 - sum(1 for d in dropped if d <= b) for b in (1, 2, 3)]
+    assert all(n <= max(3, math.ceil(12 / 2 ** (b - 1)))
+               for n, b in zip(alive_after, (1, 2, 3), strict=True)), alive_after
+
+
+def test_reference_is_the_pick_when_nothing_beats_it(planted_spec):
+    means = {0: (9.60, 1.70), 1: (9.50, 1.80), 2: (9.52, 1.78)}
+    race, pick = _synthetic_race(planted_spec, means, block=10, blocks=4, seed=2)
+    assert pick.trial == 0 and "the pick is the reference" in pick.reason
+
+
+def test_a_race_stored_under_the_first_rules_replays_under_them(planted_spec):
+    # Rules 1 never halve: with equal candidates all stay in to the end.
+    means = {0: (9.50, 1.80), **{t: (9.55, 1.75) for t in range(1, 9)}}
+    race, _ = _synthetic_race(planted_spec, means, block=10, blocks=3, seed=3)
+    assert race.rules == RULES and len(race.contenders) <= 3
+    meta_v1 = {"id": "old", "settings": dataclasses.asdict(planted_spec.confirm),
+               "reference": 0, "complete_at_start": 9,
+               "candidates": [{"trial": t, "origin": "x"} for t in means]}
+    old = replay(planted_spec, meta_v1, [], 3)
+    assert old.rules == 1
+
+
+def race_summary(race) -> str:
+    return "; ".join(f"{e.trial}: {e.dropped_at} {e.reason} score {e.score:.2f}"
+                     for e in race.entries)

@@ -49,7 +49,8 @@ def test_final_study_is_the_main_one():
     assert objectives == [("MH", "maximize"), ("MWG", "minimize")]
     assert spec.constraints == {"death_rate": 0.10}
     assert spec.confirm.reference == "paper-final"
-    assert spec.confirm.block * spec.confirm.blocks == 30
+    assert spec.confirm.block * spec.confirm.blocks == 100  # a difference of 0.05 needs ~100
+    assert spec.confirm.candidates == 30 and spec.confirm.finalists == 3
     searched = {p.name for p in spec.search}
     assert searched.isdisjoint({"h0", "tau_d", "fatigue"})  # the world stays fixed
     assert searched == {"tau_c", "tau_r", "attentional_limit", "stm_capacity", "ltm_capacity",
