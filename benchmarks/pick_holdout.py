@@ -1,4 +1,4 @@
-"""Does the exported pick beat paper-final on draws no study used? (README, "Picks on fresh draws")
+"""Does the exported pick beat paper-final on draws no study used? (docs/tuning.md)
 
 For each sampler seed, the README's main job — `gw-tune --study final --trials 200` (search with
 its default `--workers auto`, then the confirmation race), in a fresh temporary journal — and

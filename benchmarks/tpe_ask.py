@@ -1,18 +1,19 @@
 """One TPE ask, ours against Optuna's, as the study grows (the sampler part of issue target 2).
 
-    python benchmarks/tpe_ask.py [--trials 1000] [--at 100 200 500 1000] [--calls 80]
+    python benchmarks/tpe_ask.py [--trials 1000] [--at 100 200 500 1000] [--calls 80] [--json]
 
 Runs the final study with `iterations: 2` (a near-free objective) to --trials on a throw-away
 journal, then for each --at size n copies its first n trials into two in-memory studies, one
 with Optuna's `TPESampler` and one with the study's sampler (`tuning.build_sampler`: the
 subclass in `tuning/_tpe.py`; both multivariate, seed 0), checks that they sample the same
 parameters, and times `sample_relative` on each, the calls interleaved so that both see the same
-phases of a noisy machine. Prints min / median ms.
+phases of a noisy machine. Prints min / median ms (with --json: as JSON, by trials).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import tempfile
 import time
@@ -47,9 +48,11 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=1000)
     parser.add_argument("--at", type=int, nargs="+", default=[100, 200, 500, 1000])
     parser.add_argument("--calls", type=int, default=80)
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     stored, directions = _stored_trials(max(args.trials, *args.at))
+    rows: dict[str, dict[str, dict[str, float]]] = {}
     for n in args.at:
         theirs = _ask(stored[:n], directions, optuna.samplers.TPESampler(multivariate=True, seed=0))
         ours = _ask(stored[:n], directions, build_sampler(load_study("final").sampler, 0))
@@ -60,8 +63,14 @@ def main() -> None:
                 start = time.perf_counter()
                 ask()
                 times[name].append(1000 * (time.perf_counter() - start))
-        print(f"{n:>5} trials: " + " | ".join(
-            f"{name} {min(t):6.2f} / {statistics.median(t):6.2f} ms" for name, t in times.items()))
+        rows[str(n)] = {name: {"min_ms": min(t), "median_ms": statistics.median(t)}
+                        for name, t in times.items()}
+        if not args.json:
+            print(f"{n:>5} trials: " + " | ".join(
+                f"{name} {r['min_ms']:6.2f} / {r['median_ms']:6.2f} ms"
+                for name, r in rows[str(n)].items()))
+    if args.json:
+        print(json.dumps({"calls": args.calls, "trials": rows}, indent=2))
 
 
 if __name__ == "__main__":

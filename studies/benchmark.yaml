@@ -1,6 +1,6 @@
 # The tuner benchmark: the paper's one-at-a-time procedure (oat) against Optuna's samplers at
 # equal budget, on the main study's problem (gw-tune compare --benchmark studies/benchmark.yaml;
-# keys: docs/benchmark.md). Measured outcome and timing: README, "Tuners at equal budget".
+# keys: docs/benchmark.md). Measured outcome and timing: docs/benchmark.md.
 name: bench
 description: >-
   The paper's one-at-a-time procedure against Optuna's samplers at equal budget on the final
@@ -14,7 +14,7 @@ options:
   nsga2: {population_size: 20}   # the default 50 would leave 100 trials at two generations
 # A cheaper race than final's (30 candidates, 6 blocks: up to 8,640 runs, 48 trials' worth), the
 # same for every sampler: up to 2,520 runs. That, and 100 trials rather than 200, is the size that
-# keeps the shipped benchmark near 15 minutes on 2 cores (measured: README).
+# keeps the shipped benchmark near 15 minutes on 2 cores (measured: docs/benchmark.md).
 confirm:
   candidates: 12
   blocks: 4

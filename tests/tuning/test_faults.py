@@ -1,5 +1,5 @@
 """Fault injection on real storages (issue 11): interrupted starts, torn journals, full disks,
-shared hostnames, killed parents, hostile inputs. Each test ends as the README's "What survives
+shared hostnames, killed parents, hostile inputs. Each test ends as docs/faults.md's "What survives
 what" table says: resumable, nothing lost, one `Error:` line and the right exit code."""
 
 from __future__ import annotations
