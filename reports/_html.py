@@ -1,5 +1,6 @@
-"""The report's one static page: no scripts, no network, images beside it, readable at laptop
-width."""
+"""The report's one static page: no scripts, no network, images beside it, readable from a
+phone's width (390 px) up: nothing is wider than the page; tables scroll inside their own box and
+side-by-side tables stack."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ import pandas as pd
 STYLE = """
 body { font: 15px/1.5 system-ui, -apple-system, "Segoe UI", sans-serif; margin: 0; color: #222;
        background: #fafafa; }
-main { max-width: 1100px; margin: 0 auto; padding: 1.5rem 2rem 4rem; background: #fff; }
+main { max-width: 1100px; margin: 0 auto; padding: 1.5rem 2rem 4rem; background: #fff;
+       overflow-wrap: break-word; }
+@media (max-width: 600px) { main { padding: 1rem .75rem 3rem; } }
 h1 { margin-bottom: .2rem; } h2 { border-bottom: 2px solid #ddd; padding-bottom: .2rem;
 margin-top: 2.2rem; } h3 { margin: 1.2rem 0 .4rem; font-size: 1rem; }
 nav a { margin-right: .9rem; } p.note { color: #555; font-size: .9rem; }
@@ -28,7 +31,9 @@ table.data td:first-child, table.data th:first-child { text-align: left; }
 table.data tr.chosen td { background: #fde0dd; font-weight: 600; }
 table.kv td, table.kv th { text-align: left; white-space: normal; }
 table.kv td:first-child { width: 9rem; }
-.grid { display: grid; grid-template-columns: repeat(auto-fit, minmax(480px, 1fr)); gap: 0 1.5rem; }
+.grid { display: grid; grid-template-columns: repeat(auto-fit, minmax(min(480px, 100%), 1fr));
+        gap: 0 1.5rem; }
+.grid > * { min-width: 0; }
 """
 
 

@@ -1,8 +1,9 @@
 """The report page in a real browser: headless Chromium (via chromedriver) renders it from file://.
 
-Every image loads, the tables are in the rendered DOM, and a screenshot is not blank. Set
-GW_TUNE_REPORT=DIR to check another report directory and GW_TUNE_SCREENSHOT=FILE to keep the
-screenshot (the README's picture is made this way).
+Every image loads, the tables are in the rendered DOM, a screenshot is not blank, and at a phone's
+width (390 px) and a laptop's (1,300 px) no element is wider than the viewport. Set
+GW_TUNE_REPORT=DIR to check another report directory (a final study's, say) and
+GW_TUNE_SCREENSHOT=FILE to keep the screenshot (the README's picture is made this way).
 """
 
 from __future__ import annotations
@@ -76,6 +77,56 @@ def png_pixels_vary(png: bytes) -> bool:
     return width > 500 and height > 500 and len(set(raw[::97])) > 20
 
 
+WIDTHS = (390, 1300)
+"""A phone's width and a laptop's, in CSS pixels."""
+
+# Every element that reaches past the viewport's right or left edge, unless an ancestor clips it
+# (a table inside its own scrolling box is fine: the box, not the page, scrolls).
+_OVERFLOWING = """
+const view = document.documentElement.clientWidth;
+const clipped = el => {
+  for (let p = el.parentElement; p && p !== document.body; p = p.parentElement) {
+    if (['auto', 'scroll', 'hidden', 'clip'].includes(getComputedStyle(p).overflowX)) return true;
+  }
+  return false;
+};
+const bad = [...document.body.querySelectorAll('*')].filter(el => {
+  const box = el.getBoundingClientRect();
+  return box.width > 0 && (box.right > view + 0.5 || box.left < -0.5) && !clipped(el);
+}).map(el => {
+  const box = el.getBoundingClientRect();
+  return `${el.tagName.toLowerCase()}${el.id ? '#' + el.id : ''}` +
+         `${el.className ? '.' + el.className : ''}` +
+         ` (${Math.round(box.left)}-${Math.round(box.right)} px)`;
+});
+return [view, document.documentElement.scrollWidth, bad];
+"""
+
+
+def overflow_at(browser, url: str, width: int) -> list[str]:
+    """What is wider than the viewport when the page is opened in a window `width` px wide:
+    the page itself if it scrolls sideways, and every element past an edge."""
+    browser.set_window_size(width, 900)
+    browser.get(url)
+    view, scroll_width, elements = browser.execute_script(_OVERFLOWING)
+    assert view <= width
+    page = [f"the page: {scroll_width} px wide in a {view} px viewport"] if scroll_width > view \
+        else []
+    return page + elements
+
+
+def test_the_overflow_check_finds_a_wide_element(browser, tmp_path):
+    page = tmp_path / "wide.html"
+    page.write_text('<!doctype html><meta name="viewport" content="width=device-width">'
+                    '<div id="wide" style="width: 600px">x</div>'
+                    '<div style="overflow-x: auto"><table id="ok" style="width: 900px">'
+                    '<tr><td>y</td></tr></table></div>')
+    found = overflow_at(browser, page.resolve().as_uri(), 390)
+    assert found and found[0].startswith("the page")
+    assert any(f.startswith("div#wide") for f in found)
+    assert not any("table#ok" in f for f in found)
+
+
 def test_report_renders_in_chromium(made, browser, tmp_path):
     report = Path(os.environ.get("GW_TUNE_REPORT", made.report))
     browser.get((report / "index.html").resolve().as_uri())
@@ -115,3 +166,22 @@ def test_ablation_page_renders_in_chromium(browser, cli, tmp_path):
     assert rows == 9  # the full model and the eight variants
     assert browser.execute_script("return document.documentElement.scrollWidth") <= 1366
     assert png_pixels_vary(browser.get_screenshot_as_png())
+
+
+@pytest.mark.parametrize("width", WIDTHS)
+def test_report_fits_the_screen(made, browser, width):
+    """At a phone's width and a laptop's nothing is wider than the viewport: tables scroll inside
+    their own box, side-by-side tables stack, images shrink."""
+    report = Path(os.environ.get("GW_TUNE_REPORT", made.report))
+    found = overflow_at(browser, (report / "index.html").resolve().as_uri(), width)
+    assert not found, f"wider than the {width} px window: " + "; ".join(found[:20])
+
+
+@pytest.mark.parametrize("width", WIDTHS)
+def test_ablation_page_fits_the_screen(browser, cli, tmp_path, width):
+    out = tmp_path / "ablation"
+    code, _, _ = cli("ablate", "--params", "paper-final", "--envs", "ES20M5,ES20M20",
+                     "--iterations", 30, "--draws", 2, "--out", out, "-q")
+    assert code == 0
+    found = overflow_at(browser, (out / "index.html").resolve().as_uri(), width)
+    assert not found, f"wider than the {width} px window: " + "; ".join(found[:20])
