@@ -2,7 +2,7 @@
 
 The commands check only what is theirs (an option missing, a port); the libraries validate the
 rest and raise `ConfigError` (exit 2) for bad input, other errors for what goes wrong at run time
-(exit 1); `cli.main` maps them, and turns `usage_error`s into the same ConfigError.
+(exit 1); `cli.main` maps them, and exits 2 for its own `usage_error`s too.
 """
 
 from __future__ import annotations
@@ -23,12 +23,13 @@ def command(func: Command) -> Command:
     return func
 
 
-def usage_error(message: str) -> Exception:
-    """A usage error of the command itself: the libraries' ConfigError, so that it exits 2 like
-    theirs (imported here, on the error path, to keep `--help` fast)."""
-    from agent import ConfigError
+class UsageError(Exception):
+    """A usage error of the command itself; exits 2 like the libraries' ConfigError (a class of
+    its own, so that raising one imports no library: `gw-tune --study nosuch` answers at once)."""
 
-    return ConfigError(message)
+
+def usage_error(message: str) -> Exception:
+    return UsageError(message)
 
 
 def log(args: argparse.Namespace, message: str) -> None:

@@ -8,6 +8,11 @@ from __future__ import annotations
 
 import argparse
 
+ABLATIONS = ("no-stm", "no-ltm", "no-memory", "no-attention-learning", "no-workspace-learning",
+             "no-bottleneck", "no-feeling", "random-walk")
+"""agent.ABLATIONS, for `ablate --help` without importing the model (tests/test_help.py holds
+the two equal)."""
+
 STORED_STUDY = ("a stored study's name: the `name` in its study file, as `gw-tune studies` lists "
                 "it (not a file)")
 

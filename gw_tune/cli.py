@@ -17,7 +17,7 @@ from gw_tune import __version__
 from gw_tune import _options as options
 from gw_tune._ablate import cmd_ablate
 from gw_tune._base import COMMANDS as _COMMANDS
-from gw_tune._base import Command, usage_error
+from gw_tune._base import Command, UsageError, usage_error
 from gw_tune._reports import cmd_compare, cmd_dashboard, cmd_export, cmd_report, cmd_validate
 from gw_tune._simulate import cmd_simulate
 from gw_tune._tuning import cmd_confirm, cmd_run, cmd_show, cmd_studies
@@ -122,7 +122,6 @@ def _subcommand(sub: argparse._SubParsersAction, name: str,
 
 
 def _ablate_parser(parser: argparse.ArgumentParser) -> None:
-    from agent import ABLATIONS
     from gw_tune._ablate import DEFAULT_DRAWS
 
     which = parser.add_mutually_exclusive_group(required=True)
@@ -144,7 +143,7 @@ def _ablate_parser(parser: argparse.ArgumentParser) -> None:
                              "no search or confirmation race uses)")
     parser.add_argument("--variants", metavar="LIST",
                         help=f"comma-separated variants to compare with the full model (default: "
-                             f"all: {','.join(ABLATIONS)})")
+                             f"all: {','.join(options.ABLATIONS)})")
     parser.add_argument("--envs", metavar="LIST",
                         help="comma-separated environments (default: the nine, or the study's)")
     parser.add_argument("--iterations", type=int, metavar="T",
@@ -164,6 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         args.quiet = getattr(args, "quiet", False)
         args.storage = getattr(args, "storage", None)
+        if (args.command or "run") == "run":
+            _check_study_file(args.study)  # before any library is imported: a typo answers at once
         _library_output(args.quiet, debug)
         return _COMMANDS[args.command or "run"](args)
     except KeyboardInterrupt:
@@ -172,16 +173,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 — the one place that turns failures into exit codes
         if debug:
             raise
-        config = isinstance(exc, _config_error())  # bad input: an option, a file, a name
+        config = isinstance(exc, (UsageError, *_config_error()))  # bad input: option, file, name
         kind = "" if config or isinstance(exc, (RuntimeError, LookupError, OSError)) \
             else f"{type(exc).__name__}: "
         print(f"Error: {kind}{' '.join(str(exc).split())}", file=sys.stderr)
         return 2 if config else 1
 
 
-def _config_error() -> type[Exception] | tuple[()]:
+def _config_error() -> tuple[type[Exception], ...]:
     """The libraries' ConfigError, if they were imported (only then can one have been raised)."""
-    return getattr(sys.modules.get("agent"), "ConfigError", ())
+    error = getattr(sys.modules.get("agent"), "ConfigError", None)
+    return (error,) if error else ()
+
+
+def _check_study_file(study: str | None) -> None:
+    """The main job's study file must exist (a shipped name or a path); the library parses it."""
+    import studies
+
+    if study is None:
+        raise usage_error("give a study: gw-tune --study final --trials 200 (or a COMMAND; see "
+                          "--help)")
+    try:
+        studies.find(study)
+    except studies.UnknownStudy as exc:
+        raise usage_error(str(exc)) from None
 
 
 def _library_output(quiet: bool, debug: bool) -> None:

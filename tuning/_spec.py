@@ -6,10 +6,10 @@ import dataclasses
 import hashlib
 import json
 import math
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import studies
 from agent import (
     MAX_ITERATIONS,
     METRICS,
@@ -210,29 +210,18 @@ class StudySpec:
 
 def resolve_study_path(study: str) -> Path:
     """A path to a YAML file, or the name of a shipped study (`final` → studies/final.yaml)."""
-    path = Path(study)
-    if path.suffix in (".yaml", ".yml") or path.exists():
-        if not path.is_file():
-            raise ConfigError(f"{study}: no such study file")
-        return path
-    local = Path("studies") / f"{study}.yaml"
-    if local.is_file():
-        return local
-    shipped = resources.files("studies") / f"{study}.yaml"
-    if shipped.is_file():
-        return Path(str(shipped))
-    names = shipped_studies()
-    raise ConfigError(f"unknown study {study!r}{did_you_mean(study, names)}; shipped studies: "
-                      f"{', '.join(names)} (or give a path to a YAML file)")
+    try:
+        return studies.find(study)
+    except studies.UnknownStudy as exc:
+        raise ConfigError(str(exc)) from None
 
 
-BENCHMARK_FILES = ("benchmark.yaml",)
+BENCHMARK_FILES = studies.BENCHMARK_FILES
 """Shipped beside the studies but not a study (`gw-tune compare --benchmark`)."""
 
 
 def shipped_studies() -> list[str]:
-    return sorted(p.name[:-5] for p in resources.files("studies").iterdir()
-                  if p.name.endswith(".yaml") and p.name not in BENCHMARK_FILES)
+    return studies.shipped()
 
 
 def load_study(study: str) -> StudySpec:
