@@ -66,6 +66,7 @@ def record(name: str, runs: int, extra: list[str]) -> Path:
     if not script.exists():
         raise SystemExit(f"no benchmark {script}")
     command = [sys.executable, str(script), "--json", *extra]
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None  # others' work moves it
     outputs = []
     for i in range(runs):
         print(f"{name}: run {i + 1} of {runs}", file=sys.stderr, flush=True)
@@ -73,7 +74,8 @@ def record(name: str, runs: int, extra: list[str]) -> Path:
         outputs.append(json.loads(done.stdout))
     shown = " ".join(["python", f"benchmarks/{name}.py", "--json", *extra])
     data = {"benchmark": name, "command": shown, "runs": outputs, "machine": machine(),
-            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"), "commit": commit()}
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"), "commit": commit(),
+            "load_before": load}
     RESULTS.mkdir(exist_ok=True)
     path = RESULTS / f"{name}.json"
     path.write_text(json.dumps(data, indent=2) + "\n")
@@ -338,8 +340,10 @@ def header(data: dict) -> str:
     if data.get("carried_over"):
         return (f"Machine: {data.get('machine', 'not recorded')} · date and commit: not recorded"
                 f" · {data['carried_over']}")
-    return (f"Machine: {data['machine']} · date: {data['date']} · commit: {data['commit']} · "
-            f"`{data['command']}`")
+    load = data.get("load_before")
+    busy = f" · load average {load:.1f} when it started" if load is not None else ""
+    return (f"Machine: {data['machine']}{busy} · date: {data['date']} · commit: "
+            f"{data['commit']} · `{data['command']}`")
 
 
 def render() -> str:
