@@ -69,6 +69,27 @@ def test_the_readme_is_a_front_page():
         assert (ROOT / link).exists(), f"README links to a missing {link}"
 
 
+def anchors(page: Path) -> set[str]:
+    """The anchors GitHub makes of a page's headings: lower case, punctuation dropped, spaces to
+    hyphens."""
+    headings = re.findall(r"^#+ (.+)$", page.read_text(), flags=re.M)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in headings}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_resolves(page):
+    bad = []
+    for target, anchor in re.findall(r"\]\(([^)#\s]*)(?:#([^)\s]*))?\)", page.read_text()):
+        if "://" in target:
+            continue
+        path = page.parent / target if target else page
+        if not path.exists():
+            bad.append(target)
+        elif anchor and path.suffix == ".md" and anchor not in anchors(path):
+            bad.append(f"{target}#{anchor}")
+    assert not bad, f"{page.name} links to what is not there: {bad}"
+
+
 def test_every_page_is_checked_and_has_commands():
     pages = {page for page, _ in COMMANDS}
     assert {"README.md", "docs/tuning.md", "docs/benchmark.md", "docs/ablations.md"} <= pages
