@@ -67,6 +67,7 @@ def record(name: str, runs: int, extra: list[str]) -> Path:
         raise SystemExit(f"no benchmark {script}")
     command = [sys.executable, str(script), "--json", *extra]
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None  # others' work moves it
+    measured = commit()  # the code as it was when the runs started
     outputs = []
     for i in range(runs):
         print(f"{name}: run {i + 1} of {runs}", file=sys.stderr, flush=True)
@@ -74,7 +75,7 @@ def record(name: str, runs: int, extra: list[str]) -> Path:
         outputs.append(json.loads(done.stdout))
     shown = " ".join(["python", f"benchmarks/{name}.py", "--json", *extra])
     data = {"benchmark": name, "command": shown, "runs": outputs, "machine": machine(),
-            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"), "commit": commit(),
+            "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d"), "commit": measured,
             "load_before": load}
     RESULTS.mkdir(exist_ok=True)
     path = RESULTS / f"{name}.json"
