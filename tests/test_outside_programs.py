@@ -42,11 +42,19 @@ def run_without_outside_programs(ci: str | None) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
+def browser_tests() -> int:
+    """How many tests tests/reports/test_browser.py holds (each needs the browser)."""
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "--collect-only", "-p",
+                          "no:cacheprovider", NEEDS_OUTSIDE[0]], cwd=ROOT, capture_output=True,
+                         text=True, timeout=300)
+    return sum(1 for line in run.stdout.splitlines() if "::" in line)
+
+
 @pytest.mark.slow
 def test_without_browser_or_server_the_tests_skip_and_say_how_to_get_them():
     run = run_without_outside_programs(ci=None)
     assert run.returncode == 0, run.stdout + run.stderr
-    assert "3 skipped" in run.stdout and "passed" not in run.stdout
+    assert f"{browser_tests() + 1} skipped" in run.stdout and "passed" not in run.stdout
     assert "apt-get install chromium chromium-driver" in run.stdout
     assert "apt-get install postgresql" in run.stdout
 
@@ -56,4 +64,5 @@ def test_under_ci_a_missing_browser_or_server_fails():
     run = run_without_outside_programs(ci="true")
     assert run.returncode == 1, run.stdout + run.stderr
     assert "skipped" not in run.stdout
-    assert "1 failed, 2 errors" in run.stdout  # the browser check runs in a fixture: errors
+    # the browser check runs in a fixture: errors
+    assert f"1 failed, {browser_tests()} errors" in run.stdout
