@@ -175,8 +175,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = isinstance(exc, _config_error())  # bad input: an option, a file, a name
         kind = "" if config or isinstance(exc, (RuntimeError, LookupError, OSError)) \
             else f"{type(exc).__name__}: "
-        print(f"Error: {kind}{' '.join(str(exc).split())}", file=sys.stderr)
+        print(f"Error: {kind}{_hidden(' '.join(str(exc).split()))}", file=sys.stderr)
         return 2 if config else 1
+
+
+def _hidden(message: str) -> str:
+    """An error message with the password of any URL in it hidden (a driver's error may quote
+    the URL; imported only then, to keep usage errors fast)."""
+    if "://" not in message:
+        return message
+    from tuning import hide_passwords
+
+    return hide_passwords(message)
 
 
 def _config_error() -> type[Exception] | tuple[()]:

@@ -39,6 +39,7 @@ from tuning._schema import (
                          wall_time,
                          write_benchmark_record,
 )
+from tuning._secrets import hide_password, hide_passwords
 from tuning._spec import (
                          CONFIRM_FIRST_DRAW,
                          DEATH_AGGREGATES,
@@ -68,9 +69,9 @@ __all__ = [
     # storages and stored studies
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
     "baseline_trial", "baseline_trials", "benchmark_record", "describe", "fail_reason",
-    "feasible", "list_studies", "load", "metric_names", "open_storage", "runs_frame",
-    "stored_fingerprint", "stored_pick", "stored_spec", "summary", "trial_params",
-    "trial_with_params", "wall_time", "write_benchmark_record",
+    "feasible", "hide_password", "hide_passwords", "list_studies", "load", "metric_names",
+    "open_storage", "runs_frame", "stored_fingerprint", "stored_pick", "stored_spec", "summary",
+    "trial_params", "trial_with_params", "wall_time", "write_benchmark_record",
     # statistics
     "holm", "holm_adjusted", "paired", "rate_bounds", "rate_interval",
 ]

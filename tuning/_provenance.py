@@ -10,6 +10,8 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
+from tuning._secrets import hidden_argv
+
 PACKAGES = ("numpy", "scipy", "pandas", "numba", "optuna", "matplotlib", "pyyaml", "sqlalchemy")
 
 
@@ -28,6 +30,8 @@ def git_commit() -> str | None:
 
 
 def provenance(command: list[str] | None = None, **extra: object) -> dict[str, object]:
+    """Versions, commit, host, date and the command line (default: this process's), its storage
+    URL's password hidden."""
     versions: dict[str, str | None] = {}
     for name in PACKAGES:
         try:
@@ -41,7 +45,8 @@ def provenance(command: list[str] | None = None, **extra: object) -> dict[str, o
         "packages": versions,
         "host": socket.gethostname(),
         "platform": platform.platform(),
-        "command": " ".join(command if command is not None else ["gw-tune", *sys.argv[1:]]),
+        "command": " ".join(hidden_argv(command if command is not None
+                                        else ["gw-tune", *sys.argv[1:]])),
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         **extra,
     }

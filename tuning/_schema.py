@@ -46,6 +46,7 @@ import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
+from tuning._secrets import hide_passwords
 from tuning._spec import ConfigError, StudySpec, parse_study
 
 # ----------------------------------------------------------------------------- names
@@ -244,7 +245,15 @@ def stored_meaning(attrs: dict[str, Any]) -> dict[str, Any]:
 
 
 def stored_provenance(attrs: dict[str, Any]) -> dict[str, Any] | None:
-    return attrs.get(ATTR_PROVENANCE)
+    return _command_hidden(attrs.get(ATTR_PROVENANCE))
+
+
+def _command_hidden(record: Any) -> Any:
+    """A provenance record as read: a password that an earlier gw-tune stored in its command (the
+    `--storage` URL's) is hidden."""
+    if not isinstance(record, dict) or not isinstance(record.get("command"), str):
+        return record
+    return {**record, "command": hide_passwords(record["command"])}
 
 
 def stored_spec(study: optuna.Study) -> StudySpec:
@@ -286,7 +295,7 @@ def session_keys(attrs: dict[str, Any]) -> list[str]:
 
 def sessions(attrs: dict[str, Any]) -> dict[str, Any]:
     """Every session record, keyed by what follows the prefix, oldest first."""
-    return {k.removeprefix(SESSION_PREFIX): attrs[k] for k in session_keys(attrs)}
+    return {k.removeprefix(SESSION_PREFIX): _command_hidden(attrs[k]) for k in session_keys(attrs)}
 
 
 SESSION_ENDED = "ended"  # in a session record: true once its search has stopped

@@ -17,6 +17,7 @@ from optuna.trial import TrialState
 from tuning import _schema as schema
 from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
 from tuning._rdb import BulkRDBStorage
+from tuning._secrets import hide_password, hide_passwords
 from tuning._spec import ConfigError
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
@@ -114,13 +115,14 @@ def _rdb(url: str) -> BulkRDBStorage:
                                   heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
                                       max_retry=MAX_RETRIES))
         except ImportError as exc:  # the URL's database driver (Optuna wraps its ImportError)
-            raise ConfigError(f"--storage {url!r}: {_missing_driver(url, exc)}") from None
+            raise ConfigError(f"--storage {hide_password(url)!r}: "
+                              f"{_missing_driver(url, exc)}") from None
         except sqlalchemy.exc.OperationalError as exc:  # no server, wrong database or password
-            raise ConfigError(f"--storage {url!r}: cannot connect "
-                              f"({' '.join(str(exc.orig).split())[:200]})") from None
+            raise ConfigError(f"--storage {hide_password(url)!r}: cannot connect "
+                              f"({_reason(exc.orig)})") from None
         except sqlalchemy.exc.ArgumentError as exc:  # an unknown dialect or driver, a bad URL
-            raise ConfigError(f"--storage {url!r}: not a database URL SQLAlchemy can use "
-                              f"({' '.join(str(exc).split())[:200]})") from None
+            raise ConfigError(f"--storage {hide_password(url)!r}: not a database URL "
+                              f"SQLAlchemy can use ({_reason(exc)})") from None
         except sqlalchemy.exc.SQLAlchemyError:  # concurrent CREATE TABLE: the next try sees them
             if attempt == 4:
                 raise
@@ -128,29 +130,35 @@ def _rdb(url: str) -> BulkRDBStorage:
     raise AssertionError("unreachable")
 
 
+def _reason(exc: BaseException | None) -> str:
+    """A driver's error on one line, shortened, any URL in it without its password."""
+    return hide_passwords(" ".join(str(exc).split())[:200])
+
+
 def _missing_driver(url: str, exc: ImportError) -> str:
     """What to install for an RDB URL whose database driver failed to import."""
     if url.startswith(("postgresql://", "postgresql+psycopg2://")):
         return "needs the `postgres` extra (psycopg2): pip install -e '.[postgres]'"
     cause = exc.__cause__ if isinstance(exc.__cause__, ImportError) else exc
-    return f"its database driver is not installed ({cause})"
+    return f"its database driver is not installed ({hide_passwords(str(cause))})"
 
 
 def _checked(url: str | None) -> str:
     """`url`, or the default; a URL scheme that is neither an RDB nor a file is a config error."""
     url = url or DEFAULT_STORAGE
     if "://" in url and not is_rdb(url):
-        raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
-                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal "
-                          f"file path")
+        raise ConfigError(f"--storage {hide_password(url)!r}: not a supported URL; give an "
+                          f"Optuna RDB URL (postgresql+psycopg2://user@host/db, "
+                          f"sqlite:///file.db) or a journal file path")
     return url
 
 
 def describe(url: str | None) -> str:
-    """Where the study lives, for humans (checks the URL like `open_storage`)."""
+    """Where the study lives, for humans (checks the URL like `open_storage`); a URL's password is
+    shown as `***`."""
     url = _checked(url)
     if is_rdb(url):
-        return url
+        return hide_password(url)
     return f"journal file {Path(url).resolve()}"
 
 
