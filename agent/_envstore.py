@@ -20,6 +20,7 @@ import mmap
 import os
 import platform
 import shutil
+import stat
 import sys
 import tempfile
 import time
@@ -128,8 +129,8 @@ def load(directory: Path, expected: dict[str, Any], *, verify: bool = True,
     side, magnitudes = expected["side"], expected["magnitudes"]
     size = file_size(side, magnitudes)
     try:
-        with open(path_for(directory, expected["name"], expected["seed"], expected["draw"]),
-                  "rb") as file:
+        with _open_regular(path_for(directory, expected["name"], expected["seed"],
+                                    expected["draw"])) as file:
             header = _parse_header(file.read(HEADER_SIZE))
             if (header is None or {k: header.get(k) for k in expected} != expected
                     or (crc32 is not None and header.get("crc32") != crc32)
@@ -144,6 +145,19 @@ def load(directory: Path, expected: dict[str, Any], *, verify: bool = True,
     satisfaction = np.frombuffer(data, np.float64, cells, HEADER_SIZE)
     pref_ids = np.frombuffer(data, np.int64, magnitudes, HEADER_SIZE + 8 * cells)
     return satisfaction.reshape(side, side, magnitudes), pref_ids
+
+
+def _open_regular(path: Path) -> Any:
+    """`path` opened for reading if it is a regular file (following symlinks); OSError if not.
+    Opened without blocking, so a FIFO or a device at its name is refused, never waited on."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(errno.EINVAL, "not a regular file", str(path))
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
 
 
 def remove_stale_temporaries(directory: Path) -> None:

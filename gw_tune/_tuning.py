@@ -93,7 +93,8 @@ def cmd_studies(args: argparse.Namespace) -> int:
 
     rows = list_studies(read_storage(args))
     columns = ["study", "complete", "failed", "running", "waiting", "feasible", "fingerprint"]
-    emit(args, rows, lambda: print(pd.DataFrame(rows, columns=columns).to_string(index=False)
+    shown = [{**row, "fingerprint": row["fingerprint"] or "- (not gw-tune's)"} for row in rows]
+    emit(args, rows, lambda: print(pd.DataFrame(shown, columns=columns).to_string(index=False)
                                    if rows else "(no studies)"))
     return 0
 
@@ -101,9 +102,11 @@ def cmd_studies(args: argparse.Namespace) -> int:
 @command
 def cmd_show(args: argparse.Namespace) -> int:
     """Summarise one stored study: fingerprint, provenance, counts and the feasible Pareto set."""
-    from tuning import load, summary
+    from tuning import load, stored_spec, summary
 
-    info = summary(load(read_storage(args), args.study))  # StudyNotFound: one line, exit 1
+    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
+    stored_spec(study)  # NotAGwTuneStudy (made by plain Optuna): one line, exit 1
+    info = summary(study)
     emit(args, info, lambda: _show_table(info))
     return 0
 

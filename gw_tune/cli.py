@@ -165,11 +165,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.quiet = getattr(args, "quiet", False)
         args.storage = getattr(args, "storage", None)
         _library_output(args.quiet, debug)
-        return _COMMANDS[args.command or "run"](args)
+        code = _COMMANDS[args.command or "run"](args)
+        sys.stdout.flush()  # a closed stdout fails here, not in the interpreter's exit
+        return code
     except KeyboardInterrupt:
         print("Error: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 — the one place that turns failures into exit codes
+        if isinstance(exc, BrokenPipeError) and _stdout_closed():
+            return 0  # the reader closed stdout (`gw-tune show … | head -1`): it has what it wanted
         if debug:
             raise
         config = isinstance(exc, _config_error())  # bad input: an option, a file, a name
@@ -177,6 +181,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             else f"{type(exc).__name__}: "
         print(f"Error: {kind}{_hidden(' '.join(str(exc).split()))}", file=sys.stderr)
         return 2 if config else 1
+
+
+def _stdout_closed() -> bool:
+    """stdout is a pipe whose reader has gone; then it is pointed at /dev/null, so that the exit's
+    flush of what is buffered fails no more."""
+    import os
+    import select
+
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        closed = any(events & select.POLLERR for _, events in poll.poll(0))
+    except (OSError, ValueError, AttributeError):  # not a file (captured), or closed
+        return False
+    if closed:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    return closed
 
 
 def _hidden(message: str) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import socket
@@ -70,15 +71,30 @@ def check_storage_file(file: Path, *, journal: bool) -> None:
 def _journal(file: Path) -> JournalStorage:
     """The guarded journal: a torn tail is cut (one warning line), a record damaged mid-file
     refused."""
-    writable = (os.access(file, os.W_OK) if file.exists() else True) and \
-        os.access(file.parent if file.parent.exists() else Path("."), os.W_OK)
-    if writable:
-        file.parent.mkdir(parents=True, exist_ok=True)
+    if not file.exists():
+        _make_folder(file)
+    writable = os.access(file, os.W_OK) and os.access(file.parent, os.W_OK) if file.exists() \
+        else True
     try:
         backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable)
         return JournalStorage(backend)
     except (ValueError, UnicodeDecodeError):  # Optuna's replay met a damaged record
         raise JournalDamaged(locate_damage(file)) from None
+
+
+def _make_folder(file: Path) -> None:
+    """The folder of a journal about to be created (runs/ by default), or why it cannot be."""
+    folder = file.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        refused = None if os.access(folder, os.W_OK) else os.strerror(errno.EACCES)
+    except OSError as exc:
+        refused = exc.strerror or str(exc)
+    if refused is not None:
+        what = "creating the folder" if not folder.is_dir() else "writing in the folder"
+        raise RuntimeError(f"cannot create the journal {file}: {what} {folder.resolve()} was "
+                           f"refused ({refused}); run gw-tune in a folder you may write to, or "
+                           f"give --storage (a journal file path elsewhere or a database URL)")
 
 
 class FlockLock(BaseJournalFileLock):
