@@ -160,7 +160,9 @@ def _ablate_parser(parser: argparse.ArgumentParser) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    args = None
     try:
+        _terminate_as_interrupt()
         args = build_parser().parse_args(argv)
         args.quiet = getattr(args, "quiet", False)
         args.storage = getattr(args, "storage", None)
@@ -179,8 +181,48 @@ def main(argv: Sequence[str] | None = None) -> int:
         config = isinstance(exc, _config_error())  # bad input: an option, a file, a name
         kind = "" if config or isinstance(exc, (RuntimeError, LookupError, OSError)) \
             else f"{type(exc).__name__}: "
-        print(f"Error: {kind}{_hidden(' '.join(str(exc).split()))}", file=sys.stderr)
+        message = (None if config else _lost_database(exc, args)) or \
+            f"{kind}{' '.join(str(exc).split())}"
+        print(f"Error: {_hidden(message)}", file=sys.stderr)
         return 2 if config else 1
+
+
+def _lost_database(exc: Exception, args: argparse.Namespace | None) -> str | None:
+    """The line for a database connection lost while a command ran (the storage's own errors
+    name neither the database nor the cause), or None; `tuning` is loaded if a storage was
+    opened."""
+    tuning = sys.modules.get("tuning")
+    reason = tuning.connection_lost(exc) if tuning is not None else None
+    if tuning is None or reason is None:
+        return None
+    url = getattr(args, "storage", None)
+    where = f" {tuning.describe(url)}" if isinstance(url, str) else ""
+    return (f"lost the connection to the database{where} ({reason}); what is stored is kept: "
+            f"once the database is back, run the same command to continue")
+
+
+def _terminate_as_interrupt() -> None:
+    """SIGTERM (`kill`, `timeout`, systemd) means what Ctrl-C means, in every phase of every
+    command: KeyboardInterrupt, so each phase stops as it does on Ctrl-C (the run's record
+    ended, one line, exit 130). Forked children die of it as before (`tuning` resets it in them;
+    a child that kept the handler re-sends the signal to itself at its default). Main thread
+    only, where Python runs signal handlers."""
+    import os
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    parent = os.getpid()
+
+    def interrupt(signum: int, _frame: object) -> None:
+        if os.getpid() != parent:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
 
 
 def _stdout_closed() -> bool:

@@ -53,7 +53,7 @@ from tuning._spec import (
                          resolve_study_path,
 )
 from tuning._stats import holm, holm_adjusted, paired, rate_bounds, rate_interval
-from tuning._storage import DEFAULT_STORAGE, describe, open_storage
+from tuning._storage import DEFAULT_STORAGE, connection_lost, describe, open_storage
 
 __all__ = [
     # study files
@@ -68,7 +68,8 @@ __all__ = [
     "NothingToConfirm", "Pick", "Race", "load_race", "race_table", "run_race",
     # storages and stored studies
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
-    "baseline_trial", "baseline_trials", "benchmark_record", "describe", "fail_reason",
+    "baseline_trial", "baseline_trials", "benchmark_record", "connection_lost", "describe",
+    "fail_reason",
     "feasible", "hide_password", "hide_passwords", "list_studies", "load", "metric_names",
     "open_storage", "runs_frame", "stored_fingerprint", "stored_pick", "stored_spec", "summary",
     "trial_params", "trial_with_params", "wall_time", "write_benchmark_record",

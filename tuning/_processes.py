@@ -80,4 +80,13 @@ def _restore_in_child() -> None:
         _restore(_replaced)
 
 
+def _terminate_in_child() -> None:
+    """A forked child dies of SIGTERM (`Pool.terminate`, a stop of its whole group), whatever
+    handler the parent has for it (the CLI turns it into Ctrl-C there); a child that wants it
+    otherwise (an evaluator, which ignores it) says so itself."""
+    if callable(signal.getsignal(signal.SIGTERM)):
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 os.register_at_fork(after_in_child=_restore_in_child)
+os.register_at_fork(after_in_child=_terminate_in_child)  # after the handlers are put back

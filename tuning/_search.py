@@ -85,11 +85,29 @@ def evaluate_params(spec: StudySpec, values: dict[str, Any]) -> Outcome:
 # ----------------------------------------------------------------------------- evaluators
 
 class EvaluatorDied(RuntimeError):
-    """An evaluator process ended (killed, out of memory) with jobs of its own unanswered."""
+    """An evaluator process ended (killed, out of memory) with jobs of its own unanswered: the
+    one line the run ends with names it, how it ended, and what that cost."""
 
-    def __init__(self, lost: list[int]) -> None:
-        super().__init__(f"an evaluator process died; lost jobs {lost}")
-        self.lost = lost
+    def __init__(self, pid: int | None, exitcode: int | None, lost: list[int]) -> None:
+        super().__init__(f"evaluator process {pid} {_ending(exitcode)} with {len(lost)} "
+                         f"trial(s) of its own unfinished; the trials in flight are not stored "
+                         f"(claimed enqueued ones are queued again): run the same command to "
+                         f"continue")
+        self.pid, self.exitcode, self.lost = pid, exitcode, lost
+
+
+def _ending(exitcode: int | None) -> str:
+    """How a process ended, from its exit code (negative: the signal that killed it)."""
+    if exitcode is None:
+        return "closed its pipe"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = f"signal {-exitcode}"
+        oom = " (the out-of-memory killer sends it)" if -exitcode == signal.SIGKILL else ""
+        return f"was killed by {name}{oom}"
+    return f"exited with status {exitcode}"
 
 
 class Evaluators:
@@ -119,8 +137,11 @@ class Evaluators:
     def submit(self, job: int, values: dict[str, Any]) -> None:
         """Give `job` to the evaluator with the fewest jobs waiting (ties: the first)."""
         i = min(range(len(self.procs)), key=lambda k: len(self.pending[k]))
-        self.conns[i].send((job, values))
         self.pending[i].append(job)
+        try:
+            self.conns[i].send((job, values))
+        except OSError:  # BrokenPipeError, ConnectionResetError: it is gone
+            raise self._died(i) from None
 
     def result(self, job: int) -> Outcome:
         """Wait for `job`'s outcome (collecting any other that arrives meanwhile)."""
@@ -130,13 +151,19 @@ class Evaluators:
                 if conn in ready:
                     try:
                         number, outcome = conn.recv()
-                    except EOFError:
-                        raise EvaluatorDied(self.pending[i]) from None
+                    except (EOFError, OSError):  # OSError: ConnectionResetError, mid-message
+                        raise self._died(i) from None
                     self.pending[i].remove(number)
                     self.done[number] = outcome
                 elif proc.sentinel in ready and not conn.poll():
-                    raise EvaluatorDied(self.pending[i])
+                    raise self._died(i)
         return self.done.pop(job)
+
+    def _died(self, i: int) -> EvaluatorDied:
+        """Evaluator i is gone: how it ended (waited for briefly: its pipe may close first)."""
+        proc = self.procs[i]
+        proc.join(timeout=5.0)
+        return EvaluatorDied(proc.pid, proc.exitcode, list(self.pending[i]))
 
     def close(self) -> None:
         for conn in self.conns:  # a sentinel, not EOF: the other evaluators hold copies of the pipe
@@ -478,12 +505,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
                 break
             ticket = flight[0]
             state.charge(busy)
-            try:
-                outcome = pool.result(ticket.job)
-            except EvaluatorDied:
-                log(f"an evaluator process died: the {len(flight)} trial(s) in flight are lost "
-                    f"(enqueued ones are queued again); run the same command to continue")
-                raise
+            outcome = pool.result(ticket.job)  # EvaluatorDied: the run's one line says it all
             busy = _clock()
             flight.popleft()
             stored = state.tell(ticket, outcome, target=target, behind=len(flight))

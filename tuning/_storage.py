@@ -146,6 +146,25 @@ def _rdb(url: str) -> BulkRDBStorage:
     raise AssertionError("unreachable")
 
 
+def connection_lost(exc: BaseException) -> str | None:
+    """The driver's reason when `exc`, or what it arose from, is a database connection that broke
+    or could not be made again (the server stopped, went away, refuses): Optuna reports it as
+    `StorageInternalError` ("invalid data in the commit"), gw-tune's own reads as SQLAlchemy's
+    error. None for anything else."""
+    seen: set[int] = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, sqlalchemy.exc.DBAPIError) and (
+                current.connection_invalidated
+                or isinstance(current, (sqlalchemy.exc.OperationalError,
+                                        sqlalchemy.exc.InterfaceError))):
+            return _reason(current.orig)
+        current = current.__cause__ if current.__cause__ is not None else (
+            None if current.__suppress_context__ else current.__context__)
+    return None
+
+
 def _reason(exc: BaseException | None) -> str:
     """A driver's error on one line, shortened, any URL in it without its password."""
     return hide_passwords(" ".join(str(exc).split())[:200])
