@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -221,9 +223,29 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     log(args, "optuna-dashboard ignores Optuna 5 constraints (its Pareto view includes infeasible "
         "trials): the report is the authoritative view")
     try:
-        server.serve_forever()
+        with _stopped_by_signals(server):
+            server.serve_forever()
     except KeyboardInterrupt:
         pass
     finally:
         server.server_close()
     return 0
+
+
+@contextlib.contextmanager
+def _stopped_by_signals(server: Any) -> Iterator[None]:
+    """Ctrl-C and SIGTERM stop the server once its request is answered: wsgiref's handler
+    swallows whatever a request raises, KeyboardInterrupt too, so a signal that raises one
+    mid-request was lost (and the server kept serving)."""
+    import signal
+    import threading
+
+    def stop(_signum: int, _frame: object) -> None:
+        threading.Thread(target=server.shutdown, daemon=True).start()  # not from this thread
+
+    previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

@@ -204,9 +204,9 @@ def _lost_database(exc: Exception, args: argparse.Namespace | None) -> str | Non
 def _terminate_as_interrupt() -> None:
     """SIGTERM (`kill`, `timeout`, systemd) means what Ctrl-C means, in every phase of every
     command: KeyboardInterrupt, so each phase stops as it does on Ctrl-C (the run's record
-    ended, one line, exit 130). Forked children die of it as before (`tuning` resets it in them;
-    a child that kept the handler re-sends the signal to itself at its default). Main thread
-    only, where Python runs signal handlers."""
+    ended, one line, exit 130). Forked children die of it as before: `tuning` resets the handler
+    in them (its `PARENT_ONLY` mark), and a child that kept it re-sends the signal to itself at
+    its default. Main thread only, where Python runs signal handlers."""
     import os
     import signal
     import threading
@@ -222,6 +222,7 @@ def _terminate_as_interrupt() -> None:
             return
         raise KeyboardInterrupt
 
+    interrupt.gw_tune_parent_only = True  # type: ignore[attr-defined]  # tuning.PARENT_ONLY
     signal.signal(signal.SIGTERM, interrupt)
 
 

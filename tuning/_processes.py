@@ -80,11 +80,14 @@ def _restore_in_child() -> None:
         _restore(_replaced)
 
 
+PARENT_ONLY = "gw_tune_parent_only"
+"""The attribute (true) of a SIGTERM handler that is its process's alone: a forked child dies
+of SIGTERM at once instead (`Pool.terminate`, a stop of the whole group), even mid-computation,
+where a Python handler would wait for the computation to return."""
+
+
 def _terminate_in_child() -> None:
-    """A forked child dies of SIGTERM (`Pool.terminate`, a stop of its whole group), whatever
-    handler the parent has for it (the CLI turns it into Ctrl-C there); a child that wants it
-    otherwise (an evaluator, which ignores it) says so itself."""
-    if callable(signal.getsignal(signal.SIGTERM)):
+    if getattr(signal.getsignal(signal.SIGTERM), PARENT_ONLY, False):
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
