@@ -160,25 +160,101 @@ def _ablate_parser(parser: argparse.ArgumentParser) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
+    args = None
     try:
+        _terminate_as_interrupt()
         args = build_parser().parse_args(argv)
         args.quiet = getattr(args, "quiet", False)
         args.storage = getattr(args, "storage", None)
         if (args.command or "run") == "run":
             _check_study_file(args.study)  # before any library is imported: a typo answers at once
         _library_output(args.quiet, debug)
-        return _COMMANDS[args.command or "run"](args)
+        code = _COMMANDS[args.command or "run"](args)
+        sys.stdout.flush()  # a closed stdout fails here, not in the interpreter's exit
+        return code
     except KeyboardInterrupt:
         print("Error: interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 — the one place that turns failures into exit codes
+        if isinstance(exc, BrokenPipeError) and _stdout_closed():
+            return 0  # the reader closed stdout (`gw-tune show … | head -1`): it has what it wanted
         if debug:
             raise
         config = isinstance(exc, (UsageError, *_config_error()))  # bad input: option, file, name
         kind = "" if config or isinstance(exc, (RuntimeError, LookupError, OSError)) \
             else f"{type(exc).__name__}: "
-        print(f"Error: {kind}{' '.join(str(exc).split())}", file=sys.stderr)
+        message = (None if config else _lost_database(exc, args)) or \
+            f"{kind}{' '.join(str(exc).split())}"
+        print(f"Error: {_hidden(message)}", file=sys.stderr)
         return 2 if config else 1
+
+
+def _lost_database(exc: Exception, args: argparse.Namespace | None) -> str | None:
+    """The line for a database connection lost while a command ran (the storage's own errors
+    name neither the database nor the cause), or None; `tuning` is loaded if a storage was
+    opened."""
+    tuning = sys.modules.get("tuning")
+    reason = tuning.connection_lost(exc) if tuning is not None else None
+    if tuning is None or reason is None:
+        return None
+    url = getattr(args, "storage", None)
+    where = f" {tuning.describe(url)}" if isinstance(url, str) else ""
+    return (f"lost the connection to the database{where} ({reason}); what is stored is kept: "
+            f"once the database is back, run the same command to continue")
+
+
+def _terminate_as_interrupt() -> None:
+    """SIGTERM (`kill`, `timeout`, systemd) means what Ctrl-C means, in every phase of every
+    command: KeyboardInterrupt, so each phase stops as it does on Ctrl-C (the run's record
+    ended, one line, exit 130). Forked children die of it as before: `tuning` resets the handler
+    in them (its `PARENT_ONLY` mark), and a child that kept it re-sends the signal to itself at
+    its default. Main thread only, where Python runs signal handlers."""
+    import os
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    parent = os.getpid()
+
+    def interrupt(signum: int, _frame: object) -> None:
+        if os.getpid() != parent:
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        raise KeyboardInterrupt
+
+    interrupt.gw_tune_parent_only = True  # type: ignore[attr-defined]  # tuning.PARENT_ONLY
+    signal.signal(signal.SIGTERM, interrupt)
+
+
+def _stdout_closed() -> bool:
+    """stdout is a pipe whose reader has gone; then it is pointed at /dev/null, so that the exit's
+    flush of what is buffered fails no more."""
+    import os
+    import select
+
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        closed = any(events & select.POLLERR for _, events in poll.poll(0))
+    except (OSError, ValueError, AttributeError):  # not a file (captured), or closed
+        return False
+    if closed:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    return closed
+
+
+def _hidden(message: str) -> str:
+    """An error message with the password of any URL in it hidden (a driver's error may quote
+    the URL; imported only then, to keep usage errors fast)."""
+    if "://" not in message:
+        return message
+    from tuning import hide_passwords
+
+    return hide_passwords(message)
 
 
 def _config_error() -> tuple[type[Exception], ...]:

@@ -80,4 +80,16 @@ def _restore_in_child() -> None:
         _restore(_replaced)
 
 
+PARENT_ONLY = "gw_tune_parent_only"
+"""The attribute (true) of a SIGTERM handler that is its process's alone: a forked child dies
+of SIGTERM at once instead (`Pool.terminate`, a stop of the whole group), even mid-computation,
+where a Python handler would wait for the computation to return."""
+
+
+def _terminate_in_child() -> None:
+    if getattr(signal.getsignal(signal.SIGTERM), PARENT_ONLY, False):
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 os.register_at_fork(after_in_child=_restore_in_child)
+os.register_at_fork(after_in_child=_terminate_in_child)  # after the handlers are put back

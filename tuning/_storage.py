@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import fcntl
 import os
 import socket
@@ -17,6 +18,7 @@ from optuna.trial import TrialState
 from tuning import _schema as schema
 from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
 from tuning._rdb import BulkRDBStorage
+from tuning._secrets import hide_password, hide_passwords
 from tuning._spec import ConfigError
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
@@ -69,15 +71,30 @@ def check_storage_file(file: Path, *, journal: bool) -> None:
 def _journal(file: Path) -> JournalStorage:
     """The guarded journal: a torn tail is cut (one warning line), a record damaged mid-file
     refused."""
-    writable = (os.access(file, os.W_OK) if file.exists() else True) and \
-        os.access(file.parent if file.parent.exists() else Path("."), os.W_OK)
-    if writable:
-        file.parent.mkdir(parents=True, exist_ok=True)
+    if not file.exists():
+        _make_folder(file)
+    writable = os.access(file, os.W_OK) and os.access(file.parent, os.W_OK) if file.exists() \
+        else True
     try:
         backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable)
         return JournalStorage(backend)
     except (ValueError, UnicodeDecodeError):  # Optuna's replay met a damaged record
         raise JournalDamaged(locate_damage(file)) from None
+
+
+def _make_folder(file: Path) -> None:
+    """The folder of a journal about to be created (runs/ by default), or why it cannot be."""
+    folder = file.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        refused = None if os.access(folder, os.W_OK) else os.strerror(errno.EACCES)
+    except OSError as exc:
+        refused = exc.strerror or str(exc)
+    if refused is not None:
+        what = "creating the folder" if not folder.is_dir() else "writing in the folder"
+        raise RuntimeError(f"cannot create the journal {file}: {what} {folder.resolve()} was "
+                           f"refused ({refused}); run gw-tune in a folder you may write to, or "
+                           f"give --storage (a journal file path elsewhere or a database URL)")
 
 
 class FlockLock(BaseJournalFileLock):
@@ -114,13 +131,14 @@ def _rdb(url: str) -> BulkRDBStorage:
                                   heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
                                       max_retry=MAX_RETRIES))
         except ImportError as exc:  # the URL's database driver (Optuna wraps its ImportError)
-            raise ConfigError(f"--storage {url!r}: {_missing_driver(url, exc)}") from None
+            raise ConfigError(f"--storage {hide_password(url)!r}: "
+                              f"{_missing_driver(url, exc)}") from None
         except sqlalchemy.exc.OperationalError as exc:  # no server, wrong database or password
-            raise ConfigError(f"--storage {url!r}: cannot connect "
-                              f"({' '.join(str(exc.orig).split())[:200]})") from None
+            raise ConfigError(f"--storage {hide_password(url)!r}: cannot connect "
+                              f"({_reason(exc.orig)})") from None
         except sqlalchemy.exc.ArgumentError as exc:  # an unknown dialect or driver, a bad URL
-            raise ConfigError(f"--storage {url!r}: not a database URL SQLAlchemy can use "
-                              f"({' '.join(str(exc).split())[:200]})") from None
+            raise ConfigError(f"--storage {hide_password(url)!r}: not a database URL "
+                              f"SQLAlchemy can use ({_reason(exc)})") from None
         except sqlalchemy.exc.SQLAlchemyError:  # concurrent CREATE TABLE: the next try sees them
             if attempt == 4:
                 raise
@@ -128,29 +146,54 @@ def _rdb(url: str) -> BulkRDBStorage:
     raise AssertionError("unreachable")
 
 
+def connection_lost(exc: BaseException) -> str | None:
+    """The driver's reason when `exc`, or what it arose from, is a database connection that broke
+    or could not be made again (the server stopped, went away, refuses): Optuna reports it as
+    `StorageInternalError` ("invalid data in the commit"), gw-tune's own reads as SQLAlchemy's
+    error. None for anything else."""
+    seen: set[int] = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        seen.add(id(current))
+        if isinstance(current, sqlalchemy.exc.DBAPIError) and (
+                current.connection_invalidated
+                or isinstance(current, (sqlalchemy.exc.OperationalError,
+                                        sqlalchemy.exc.InterfaceError))):
+            return _reason(current.orig)
+        current = current.__cause__ if current.__cause__ is not None else (
+            None if current.__suppress_context__ else current.__context__)
+    return None
+
+
+def _reason(exc: BaseException | None) -> str:
+    """A driver's error on one line, shortened, any URL in it without its password."""
+    return hide_passwords(" ".join(str(exc).split())[:200])
+
+
 def _missing_driver(url: str, exc: ImportError) -> str:
     """What to install for an RDB URL whose database driver failed to import."""
     if url.startswith(("postgresql://", "postgresql+psycopg2://")):
         return "needs the `postgres` extra (psycopg2): pip install -e '.[postgres]'"
     cause = exc.__cause__ if isinstance(exc.__cause__, ImportError) else exc
-    return f"its database driver is not installed ({cause})"
+    return f"its database driver is not installed ({hide_passwords(str(cause))})"
 
 
 def _checked(url: str | None) -> str:
     """`url`, or the default; a URL scheme that is neither an RDB nor a file is a config error."""
     url = url or DEFAULT_STORAGE
     if "://" in url and not is_rdb(url):
-        raise ConfigError(f"--storage {url!r}: not a supported URL; give an Optuna RDB URL "
-                          f"(postgresql+psycopg2://user@host/db, sqlite:///file.db) or a journal "
-                          f"file path")
+        raise ConfigError(f"--storage {hide_password(url)!r}: not a supported URL; give an "
+                          f"Optuna RDB URL (postgresql+psycopg2://user@host/db, "
+                          f"sqlite:///file.db) or a journal file path")
     return url
 
 
 def describe(url: str | None) -> str:
-    """Where the study lives, for humans (checks the URL like `open_storage`)."""
+    """Where the study lives, for humans (checks the URL like `open_storage`); a URL's password is
+    shown as `***`."""
     url = _checked(url)
     if is_rdb(url):
-        return url
+        return hide_password(url)
     return f"journal file {Path(url).resolve()}"
 
 
