@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import json
 import socket
 import subprocess
@@ -14,7 +15,7 @@ import pytest
 import yaml
 
 from agent import Params, run_suite
-from reports import choose
+from reports import DEFAULT_DRAWS, Validation, choose
 from tests.conftest import one_line_error
 from tests.tuning.conftest import TINY
 from tuning import (
@@ -22,6 +23,7 @@ from tuning import (
     load_study,
     parse_study,
     run_study,
+    stored_holdout,
     stored_pick,
     stored_spec,
     trial_params,
@@ -180,3 +182,66 @@ def test_size_rules_live_in_the_library(made, cli):
                           (["confirm", "--blocks", 0], "--blocks must be >= 1")):
         code, out, err = cli(*args, "--study", made.name, "--storage", made.url)
         assert code == 2 and message in one_line_error(err) and out == ""
+
+
+def test_the_main_command_ends_with_the_headline_and_stores_the_test(made, cli):
+    study = made.study()
+    pick = stored_pick(study)
+    record = stored_holdout(study, pick.trial, TINY["suite"]["seed"], DEFAULT_DRAWS)
+    assert record is not None and record["headline"].startswith(f"The pick (trial {pick.trial})")
+    # Run again: nothing to add, the race and the test are read back, the same headline printed.
+    code, out, err = cli("--study", str(made.spec_path), "--storage", made.url, "--trials", "10")
+    assert code == 0, err
+    assert out.strip().splitlines()[-1] == record["headline"]
+    assert "stored in the study, read back" in err
+
+
+def test_show_and_the_report_lead_with_the_headline(made, cli):
+    study = made.study()
+    record = stored_holdout(study, stored_pick(study).trial, TINY["suite"]["seed"], DEFAULT_DRAWS)
+    code, out, _ = cli("show", "--study", made.name, "--storage", made.url)
+    assert code == 0 and out.splitlines()[0] == record["headline"]
+    page = (made.report / "index.html").read_text()
+    assert f'<p id="headline" class="headline">{html.escape(record["headline"])}</p>' in page
+    assert "t-validation-per-draw" not in page  # the per-draw rows are in the CSV only
+    assert len(pd.read_csv(made.report / "validation_per_draw.csv")) == 3 * DEFAULT_DRAWS
+
+
+def test_validate_stores_its_test_and_reads_it_back(made, cli):
+    args = ("validate", "--study", made.name, "--storage", made.url, "--draws", 4, "--format",
+            "json")
+    code, first, err = cli(*args)
+    assert code == 0 and "fresh draws" in err
+    code, second, err = cli(*args)
+    assert code == 0 and "read back" in err
+    assert json.loads(second) == json.loads(first)  # MTI included: the stored runs themselves
+    assert "detectable" in {k for row in json.loads(first)["differences"] for k in row}
+
+
+def _validation(mh: tuple[float, float, float], mwg: tuple[float, float, float],
+                deaths: tuple[int, int], sd: float = 0.3) -> Validation:
+    rows = [{"metric": m, "difference": d, "ci95_low": lo, "ci95_high": hi, "sd": sd,
+             "objective": o, "verdict": v, "detectable": 0.06}
+            for m, (d, lo, hi), o in (("MH", mh, "maximize"), ("MWG", mwg, "minimize"))
+            for v in [("better" if (lo > 0 if o == "maximize" else hi < 0)
+                       else "worse" if (hi < 0 if o == "maximize" else lo > 0)
+                       else "no detectable difference")]]
+    rates = pd.DataFrame([{"set": "chosen", "deaths": deaths[0], "runs": 1800},
+                          {"set": "paper-final", "deaths": deaths[1], "runs": 1800}])
+    return Validation(2020, tuple(range(200)), pd.DataFrame(), pd.DataFrame(rows), rates, "", 7)
+
+
+def test_headline_wording():
+    better = _validation((0.092, 0.052, 0.132), (-0.059, -0.101, -0.018), (76, 97))
+    assert better.headline() == (
+        "The pick (trial 7) is better than paper-final in MH by +0.092 [+0.052, +0.132] and in "
+        "MWG by -0.059 [-0.101, -0.018] on 200 fresh draws (95 % intervals), with 21 fewer "
+        "deaths (76 against 97 of 1,800 runs).")
+    unclear = _validation((0.062, 0.015, 0.108), (-0.035, -0.079, 0.009), (97, 97)).headline()
+    assert unclear.startswith("The pick (trial 7) is not shown better than paper-final in every "
+                              "objective on 200 fresh draws: MH +0.062 [+0.015, +0.108] (better); "
+                              "MWG -0.035 [-0.079, +0.009] (no detectable difference)")
+    assert "detect differences of about 0.060 in MH and 0.060 in MWG" in unclear
+    assert unclear.endswith("with as many deaths (97 of 1,800 runs each).")
+    itself = _validation((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (97, 97), sd=0.0).headline()
+    assert "paper-final's own parameter set" in itself
