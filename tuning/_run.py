@@ -20,6 +20,7 @@ from optuna.trial import TrialState
 
 from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
 from tuning import _schema as schema
+from tuning._handover import Handover, gp_sampler
 from tuning._oat import oat_sampler, start_values
 from tuning._processes import STOP_SIGNALS, signals_held
 from tuning._provenance import provenance
@@ -61,8 +62,8 @@ class RunSummary:
 
 def build_sampler(spec: SamplerSpec, seed: int,
                   study: StudySpec | None = None) -> optuna.samplers.BaseSampler:
-    """TPE (multivariate by default), NSGA-II, GP, random or OAT (the paper's procedure, which
-    needs the `study`'s search space), seeded `seed`."""
+    """TPE (multivariate by default), NSGA-II, GP (handing over to TPE at `until`), random or
+    OAT (the paper's procedure, which needs the `study`'s search space), seeded `seed`."""
     options = dict(spec.options)
     if spec.name == "oat":
         if study is None:
@@ -76,7 +77,10 @@ def build_sampler(spec: SamplerSpec, seed: int,
         if spec.name == "random":
             return optuna.samplers.RandomSampler(**options, seed=seed)
         _require_torch()
-        return optuna.samplers.GPSampler(**options, seed=seed)
+        gp = gp_sampler(options, seed)
+        if spec.until is None:
+            return gp
+        return Handover(gp, TPESampler(multivariate=True, seed=seed), spec.until)
     except TypeError as exc:
         raise ConfigError(f"`sampler.options`: {exc}") from None
 

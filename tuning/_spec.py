@@ -44,7 +44,7 @@ KEYS: dict[str, tuple[str, ...]] = {
     "suite": ("envs", "draws", "iterations", "seed"),
     "search.*": ("type", "low", "high", "log", "step", "choices", "above", "max"),
     "objectives[]": ("metric", "direction"),
-    "sampler": ("name", "seed", "options"),
+    "sampler": ("name", "seed", "options", "until"),
     "sampler.options": ("order", "points", "tolerance"),  # `oat`'s; others take Optuna's
     "selection": ("rule", "margin"),
     "confirm": ("candidates", "block", "blocks", "finalists", "confidence", "reference"),
@@ -101,6 +101,9 @@ class SamplerSpec:
     name: str = "tpe"
     seed: int = 0
     options: dict[str, Any] = dataclasses.field(default_factory=dict)
+    until: int | None = None
+    """gp only: the trials numbered below this are GP's, the later ones multivariate TPE's
+    (`tuning._handover`); None: GP throughout."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,7 +185,9 @@ class StudySpec:
             "suite": {**dataclasses.asdict(self.suite), "envs": list(self.suite.envs)},
             "fixed": self.fixed.to_dict(), "search": search,
             "objectives": [dataclasses.asdict(o) for o in self.objectives],
-            "constraints": self.constraints, "sampler": dataclasses.asdict(self.sampler),
+            "constraints": self.constraints,
+            "sampler": {k: v for k, v in dataclasses.asdict(self.sampler).items()
+                        if v is not None},
             "baselines": list(self.baselines), "selection": dataclasses.asdict(self.selection),
             "confirm": dataclasses.asdict(self.confirm),
             **({"aim": {"beat": self.aim}} if self.aim else {})}))
@@ -509,9 +514,15 @@ def _parse_sampler(c: _Checker, data: Any, search: tuple[ParamSpec, ...]) -> Sam
         raise c.fail("sampler.options", f"must be a mapping of sampler arguments, got {options!r}")
     if name == "oat":
         _check_oat_options(c, c.mapping(options, "sampler.options"), search)
+    until = None
+    if m.get("until") is not None:
+        if name != "gp":
+            raise c.fail("sampler.until", f"hands GP's study over to TPE: only for `name: gp`, "
+                         f"not {name}")
+        until = c.integer(m, "until", 0, section="sampler", minimum=1, maximum=10**9)
     return SamplerSpec(name=name, seed=c.integer(m, "seed", 0, section="sampler", minimum=0,
                                                  maximum=MAX_SEED),
-                       options=dict(options))
+                       options=dict(options), until=until)
 
 
 def _check_oat_options(c: _Checker, options: dict[str, Any],

@@ -61,6 +61,8 @@ def test_usage_errors(args, code, message, cli, tmp_path, monkeypatch):
 
 
 def test_gp_without_torch_is_a_config_error(write_study, journal, cli, monkeypatch):
+    import reports  # noqa: F401 — SciPy first: its import probes `sys.modules["torch"]` itself
+
     monkeypatch.setitem(sys.modules, "torch", None)  # as if PyTorch were not installed
     path = write_study(sampler={"name": "gp", "seed": 0})
     rc, _, err = cli("--study", path, "--storage", journal)
@@ -253,3 +255,50 @@ def test_help_tells_the_two_meanings_of_study_apart(capsys):
         build_parser().parse_args(["report", "--help"])
     sub = " ".join(capsys.readouterr().out.split())
     assert "--study NAME" in sub and "a stored study's name" in sub and "(not a file)" in sub
+
+
+def test_handover_asks_the_first_sampler_below_until_and_the_second_after():
+    import optuna
+
+    from tuning._handover import Handover
+
+    def params(sampler, n):
+        study = optuna.create_study(sampler=sampler)
+        study.optimize(lambda t: t.suggest_float("x", 0, 1) + t.suggest_int("k", 1, 9), n)
+        return [t.params for t in study.trials]
+
+    first, then = params(optuna.samplers.RandomSampler(seed=1), 8), \
+        params(optuna.samplers.RandomSampler(seed=2), 8)
+    both = params(Handover(optuna.samplers.RandomSampler(seed=1),
+                           optuna.samplers.RandomSampler(seed=2), until=5), 8)
+    assert both[:5] == first[:5]
+    assert both[5:] == then[:3]  # the second sampler's own sequence, from its first draw
+
+
+def test_gp_until_hands_the_study_over_to_tpe(write_study, journal, cli):
+    pytest.importorskip("torch", reason="the gp extra (PyTorch) is not installed")
+    import optuna
+
+    from tuning import build_sampler, load_study
+    from tuning._handover import Handover
+    from tuning._tpe import TPESampler
+
+    path = write_study(sampler={"name": "gp", "seed": 0, "until": 5,
+                                "options": {"n_startup_trials": 2}})
+    sampler = build_sampler(load_study(str(path)).sampler, 0)
+    assert isinstance(sampler, Handover) and sampler.until == 5
+    assert isinstance(sampler.first, optuna.samplers.GPSampler)
+    assert isinstance(sampler.then, TPESampler)
+    rc, out, err = cli("--study", path, "--trials", 8, "--storage", journal, "-q",
+                       "--no-confirm")
+    assert rc == 0 and "8 complete, 0 failed" in out, err
+
+
+@pytest.mark.parametrize("sampler, message", [
+    ({"name": "tpe", "until": 50}, "`sampler.until`: hands GP's study over to TPE: only for "
+                                   "`name: gp`, not tpe"),
+    ({"name": "gp", "until": 0}, "`sampler.until`: must be an integer >= 1, got 0"),
+])
+def test_bad_until_is_a_config_error(write_study, journal, cli, sampler, message):
+    rc, _, err = cli("--study", write_study(sampler=sampler), "--storage", journal)
+    assert rc == 2 and message in one_line_error(err)
