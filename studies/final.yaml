@@ -30,7 +30,8 @@ objectives:
 constraints:
   death_rate: 0.10   # judged with 95 % confidence; see the end of this file for why 10 %
 sampler:
-  name: tpe
+  name: gp            # Optuna's GPSampler: the pick's measured lead (why: the end of this file)
+  until: 200          # GP for the first 200 trials, multivariate TPE after (GP's asks slow down)
   seed: 0
 baselines: [paper-final, initial]
 selection:            # only for a study whose confirmation race was skipped (--no-confirm)
