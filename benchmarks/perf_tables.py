@@ -218,13 +218,15 @@ def pick_holdout(runs: list[dict]) -> str:
 
     rows = []
     for r in runs[-1]:
-        rows.append([str(r["seed"]), f"search rule (unconfirmed), trial {r['unconfirmed']}",
-                     cell(r["rule_MH"]), cell(r["rule_MWG"]),
-                     f"{r['rule_deaths']} / {r['paper_final_deaths']}", "", ""])
-        rows.append([str(r["seed"]), f"**race's pick**, trial {r['pick']}", cell(r["race_MH"]),
-                     cell(r["race_MWG"]), f"{r['race_deaths']} / {r['paper_final_deaths']}",
+        trials = str(r.get("trials", 200))
+        rows.append([str(r["seed"]), trials, f"**race's pick**, trial {r['pick']}",
+                     cell(r["race_MH"]), cell(r["race_MWG"]),
+                     f"{r['race_deaths']} / {r['paper_final_deaths']}",
                      f"{r['search_s']:.1f} s", f"{r['confirm_s']:.1f} s"])
-    return table(["seed", "pick", "MH − paper-final", "MWG − paper-final",
+        rows.append([str(r["seed"]), trials, f"search rule (unconfirmed), trial "
+                     f"{r['unconfirmed']}", cell(r["rule_MH"]), cell(r["rule_MWG"]),
+                     f"{r['rule_deaths']} / {r['paper_final_deaths']}", "", ""])
+    return table(["seed", "trials", "pick", "MH − paper-final", "MWG − paper-final",
                   "deaths pick / paper-final", "search", "race"], rows)
 
 
@@ -309,11 +311,13 @@ BENCHMARKS: dict[str, tuple[str, str, str, Callable[[list[dict]], str]]] = {
         f"python benchmarks/perf_tables.py record hosts --runs 3 -- --pg {PG}", hosts),
     "pick_holdout": (
         "Picks on fresh draws",
-        "For each sampler seed, the main job in a fresh storage, then the race's pick and the "
-        "search's own pick against paper-final on 30 held-out draws (270 runs), paired over "
-        "draws, 95 % t intervals (✓ better, ✗ worse). What it means: "
+        "For each sampler seed, the main job in a fresh storage (seed 0's study then resumed to "
+        "1,000 trials), then the race's pick and the search's own pick against paper-final on "
+        "200 fresh draws (1,800 runs, draws from 300000: no command uses them), paired over "
+        "draws, 95 % t intervals (✓ better, ✗ worse; bold: detectable). Search and race are "
+        "the two parts of the main command, timed in the same run. What it means: "
         "[tuning.md](tuning.md#picks-on-fresh-draws).",
-        "python benchmarks/perf_tables.py record pick_holdout", pick_holdout),
+        "python benchmarks/perf_tables.py record pick_holdout -- --extend 1000", pick_holdout),
     "objective_noise": (
         "Noise of one trial's objective",
         "One parameter set evaluated on disjoint blocks of the study's draws: the standard "

@@ -7,7 +7,7 @@ against paper-final on fresh draws, paired over draws with 95 % t intervals. The
 numbered from 300,000: no search (0 …), race (100,000 …) or held-out test (200,000 …) uses them.
 
     python benchmarks/pick_holdout.py                   # seeds 0 1 2, 200 fresh draws
-    python benchmarks/pick_holdout.py --seeds 0 --trials 1000
+    python benchmarks/pick_holdout.py --extend 1000     # and seed 0's study resumed to 1,000
     python benchmarks/pick_holdout.py --seeds 0 --draws 10 --trials 50 --json
 """
 
@@ -23,13 +23,23 @@ from pathlib import Path
 import optuna
 
 from reports import choose, validate
-from tuning import load_study, parse_study, resolve_workers, run_race, run_study, trial_params
+from tuning import (
+    StudySpec,
+    load_study,
+    parse_study,
+    resolve_workers,
+    run_race,
+    run_study,
+    trial_params,
+)
 
 FRESH_FIRST_DRAW = 300_000
 
 
-def one_seed(seed: int, trials: int, draws: int, study: str, workers: int,
-             keep: Path | None = None) -> dict:
+def one_seed(seed: int, counts: list[int], draws: int, study: str, workers: int,
+             keep: Path | None = None) -> list[dict]:
+    """The main job for one sampler seed at each trial count in `counts` (ascending), the later
+    ones resuming the same study as `--trials N` again would; one row per count."""
     base = load_study(study)
     data = base.to_dict()
     data["sampler"]["seed"] = seed
@@ -38,26 +48,31 @@ def one_seed(seed: int, trials: int, draws: int, study: str, workers: int,
     with tempfile.TemporaryDirectory() as tmp:
         folder = keep or Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
-        storage = str(folder / f"{spec.name}-{trials}.journal")
-        t0 = time.perf_counter()
-        result = run_study(spec, storage_url=storage, trials=trials, workers=workers)
-        t1 = time.perf_counter()
-        race, pick = run_race(spec, result.study)
-        t2 = time.perf_counter()
-        unconfirmed = choose(result.study, spec.selection, confirmed=False)
-        row = {"seed": seed, "search_s": t1 - t0, "confirm_s": t2 - t1,
-               "ratio": (t2 - t0) / (t1 - t0), "pick": pick.trial, "confident": pick.confident,
-               "race_blocks": race.blocks_run, "unconfirmed": unconfirmed.number}
-        for label, trial in (("race", result.study.trials[pick.trial]), ("rule", unconfirmed)):
-            check = validate(spec, trial_params(trial), draws=draws, first_draw=FRESH_FIRST_DRAW)
-            diff = check.differences.set_index("metric")
-            rates = check.death_rates.set_index("set")
-            for metric in ("MH", "MWG"):
-                r = diff.loc[metric]
-                row[f"{label}_{metric}"] = [r.difference, r.ci95_low, r.ci95_high, r.verdict]
-            row[f"{label}_deaths"] = int(rates.loc["chosen", "deaths"])
-            row["paper_final_deaths"] = int(rates.loc["paper-final", "deaths"])
-            row["runs"] = int(rates.loc["chosen", "runs"])
+        storage = str(folder / f"{spec.name}.journal")
+        return [one_count(spec, storage, seed, trials, draws, workers) for trials in counts]
+
+
+def one_count(spec: StudySpec, storage: str, seed: int, trials: int, draws: int,
+              workers: int) -> dict:
+    t0 = time.perf_counter()
+    result = run_study(spec, storage_url=storage, trials=trials, workers=workers)
+    t1 = time.perf_counter()
+    race, pick = run_race(spec, result.study)
+    t2 = time.perf_counter()
+    unconfirmed = choose(result.study, spec.selection, confirmed=False)
+    row = {"seed": seed, "trials": trials, "search_s": t1 - t0, "confirm_s": t2 - t1,
+           "ratio": (t2 - t0) / (t1 - t0), "pick": pick.trial, "confident": pick.confident,
+           "race_blocks": race.blocks_run, "unconfirmed": unconfirmed.number}
+    for label, trial in (("race", result.study.trials[pick.trial]), ("rule", unconfirmed)):
+        check = validate(spec, trial_params(trial), draws=draws, first_draw=FRESH_FIRST_DRAW)
+        diff = check.differences.set_index("metric")
+        rates = check.death_rates.set_index("set")
+        for metric in ("MH", "MWG"):
+            r = diff.loc[metric]
+            row[f"{label}_{metric}"] = [r.difference, r.ci95_low, r.ci95_high, r.verdict]
+        row[f"{label}_deaths"] = int(rates.loc["chosen", "deaths"])
+        row["paper_final_deaths"] = int(rates.loc["paper-final", "deaths"])
+        row["runs"] = int(rates.loc["chosen", "runs"])
     return row
 
 
@@ -71,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--trials", type=int, default=200)
+    parser.add_argument("--extend", type=int, metavar="N",
+                        help="then resume the first seed's study to N trials and test again")
     parser.add_argument("--draws", type=int, default=200, help="fresh draws (default: 200)")
     parser.add_argument("--study", default="final", help="a shipped study's name or a YAML file")
     parser.add_argument("--keep", type=Path, help="keep each seed's journal in this folder")
@@ -81,20 +98,22 @@ def main(argv: list[str] | None = None) -> int:
     optuna.logging.set_verbosity(optuna.logging.WARNING)  # not a line per trial
     rows = []
     for seed in args.seeds:
-        rows.append(one_seed(seed, args.trials, args.draws, args.study,
-                             resolve_workers(args.workers), args.keep))
+        counts = [args.trials] + ([args.extend] if args.extend and seed == args.seeds[0] else [])
+        rows += one_seed(seed, counts, args.draws, args.study, resolve_workers(args.workers),
+                         args.keep)
         print(f"seed {seed} done", file=sys.stderr, flush=True)
     if args.json:
         print(json.dumps(rows, indent=2, default=str))
         return 0
     print(f"Fresh: {args.draws} draws x 9 environments; pick − paper-final, paired over draws, "
           f"95 % t interval (✓ better, ✗ worse)\n")
-    print("| seed | pick | MH | MWG | deaths pick / paper-final | search | race | total ÷ search |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| seed | trials | pick | MH | MWG | deaths pick / paper-final | search | race | "
+          "total ÷ search |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         for label, name in (("rule", "search rule (unconfirmed)"), ("race", "race's pick")):
             trial = r["unconfirmed" if label == "rule" else "pick"]
-            print(f"| {r['seed']} | {name}, trial {trial} | "
+            print(f"| {r['seed']} | {r['trials']} | {name}, trial {trial} | "
                   f"{_cell(r[f'{label}_MH'])} | {_cell(r[f'{label}_MWG'])} | "
                   f"{r[f'{label}_deaths']} / {r['paper_final_deaths']} of {r['runs']} | "
                   + (f"{r['search_s']:.1f} s | {r['confirm_s']:.1f} s | {r['ratio']:.2f} |"
