@@ -60,3 +60,12 @@ confirm:
 # the rate confidently above 10 % (26 or more deaths), so sets that were unlucky on the search
 # draws stay in. (With the earlier `deaths <= 8` the search avoided the low-MWG region, where
 # sets die about as often as paper-final, and found no set better than it in both objectives.)
+# Why GP: with each search, the main command for sampler seeds 0-2 and the pick tested against
+# paper-final on 200 fresh draws (docs/tuning.md, "Samplers"): multivariate TPE's picks beat it in
+# both objectives for 1 seed of 3, TPE with `aim: {beat: paper-final}` for none, and TPE's studies
+# hold no set that does by much (re-running all 31 race candidates of one on 200 fresh draws:
+# none better than +0.05 MH / -0.04 MWG). GP's studies hold many (one re-run: all 30 candidates
+# +0.08 to +0.14 MH, 27 of them lower in MWG), so its picks are better in both: the current table
+# is in docs/performance.md ("Picks on fresh draws"). GP's asks grow slower with the study, so it
+# hands over to TPE after trial 200 (`until`); a longer run keeps GP's trials and the race takes
+# its candidates from the whole study.

@@ -321,3 +321,37 @@ def test_a_builder_replaces_a_file_and_never_rewrites_it_in_place(cache):
     assert path.stat().st_ino != inode
     assert_plain(mapped, "ES100M5")
     assert valid(cache, "ES100M5")
+
+
+def test_the_main_command_and_validate_leave_the_cache_within_its_cap(tmp_path, monkeypatch,
+                                                                      cli):
+    import yaml
+
+    from tests.tuning.conftest import TINY
+
+    cache, cap = tmp_path / "envs", 300_000  # the tiny suite's draw: ~80 KB; the test's: 200
+    monkeypatch.setenv(_envstore.ENV_VAR, str(cache))
+    monkeypatch.setenv(_envstore.SIZE_VAR, str(cap))
+    clear_cache()
+    study = tmp_path / "capped.yaml"
+    study.write_text(yaml.safe_dump({**TINY, "name": "capped"}))
+    storage = str(tmp_path / "s.journal")
+    code, out, err = cli("--study", study, "--trials", 4, "--storage", storage, "-q")
+    assert code == 0, err
+    assert sum(p.stat().st_size for p in cache.iterdir()) <= cap
+    code, _, err = cli("validate", "--study", "capped", "--storage", storage, "--draws", 30,
+                       "--seed", 7, "-q")
+    assert code == 0, err
+    assert 0 < sum(p.stat().st_size for p in cache.iterdir()) <= cap
+    clear_cache()
+
+
+def test_a_bad_cache_size_is_one_line_exit_2(monkeypatch, cli):
+    monkeypatch.setenv(_envstore.SIZE_VAR, "lots")
+    clear_cache()
+    code, out, err = cli("simulate", "--params", "paper-final", "--draws", 2, "--envs", "ES20M5")
+    assert code == 2 and out == ""
+    assert err.strip().splitlines()[-1] == (
+        "Error: GW_TUNE_ENV_CACHE_SIZE: must be a size such as 4GiB, 500MB or 1000000000 (bytes), "
+        "got 'lots'")
+    assert sum(line.startswith("Error") for line in err.splitlines()) == 1

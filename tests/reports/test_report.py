@@ -185,7 +185,7 @@ def test_validation_uses_held_out_draws(made):
     chosen_rate = rates.loc["chosen"]
     assert chosen_rate["rate 95% low"] <= chosen_rate["death rate"] <= chosen_rate["rate 95% high"]
     page = (made.report / "index.html").read_text()
-    assert "On 20 held-out draws the chosen set has" in page
+    assert f"On {DEFAULT_DRAWS} held-out draws the chosen set has" in page
 
 
 def test_hypervolume_2d_by_hand():
