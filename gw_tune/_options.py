@@ -35,6 +35,11 @@ def add_run_options(parser: argparse.ArgumentParser, *, defaults: bool = True) -
     parser.add_argument("--no-confirm", action="store_true", default=default(False),
                         help="skip the confirmation race after the search (the pick then comes "
                              "from the study's selection rule, unconfirmed)")
+    parser.add_argument("--track", metavar="URI", default=default(None),
+                        help="log the study to the MLflow tracking server at URI as it runs "
+                             "(default: the study file's `tracking.mlflow`, else "
+                             "MLFLOW_TRACKING_URI; `off`: no tracking; needs pip install -e "
+                             "'.[mlflow]')")
     add_storage(parser)
 
 

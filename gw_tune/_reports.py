@@ -42,6 +42,15 @@ def cmd_report(args: argparse.Namespace) -> int:
         raise RuntimeError(f"cannot write the report to {out}: {exc.strerror or exc}") from None
     for note in report.notes:
         log(args, f"note: {note}")
+    if args.track:
+        from gw_tune._tuning import _track_uri
+        from tracking import attach_report
+        from tuning import mask_uri
+
+        uri = _track_uri(args.track)
+        if uri is not None:
+            run = attach_report(uri, study, spec, report.directory)
+            log(args, f"report attached to the study's MLflow run {run} at {mask_uri(uri)}")
     print((report.directory / "index.html").resolve())
     return 0
 

@@ -13,25 +13,56 @@ from gw_tune._base import command, emit, log, read_storage, usage_error
 @command
 def cmd_run(args: argparse.Namespace) -> int:
     """Run a study until it holds --trials complete trials, then confirm its pick (the main job)."""
-    from tuning import (
-        NothingToConfirm,
-        Progress,
-        describe,
-        load_study,
-        resolve_workers,
-        run_study,
-        trial_target,
-    )
+    from tuning import load_study, resolve_workers
 
     if args.study is None:
         raise usage_error("give a study: gw-tune --study final --trials 200 "
                           "(or a COMMAND; see --help)")
     spec = load_study(args.study)
     workers = resolve_workers(args.workers)
+    tracker = _tracker(args, spec)
+    try:
+        return _run(args, spec, workers, tracker)
+    finally:
+        if tracker is not None:
+            tracker.finish()
+
+
+def _tracker(args: argparse.Namespace, spec: Any) -> Any:
+    """The background MLflow logger of `--track`, the study's `tracking.mlflow` or
+    MLFLOW_TRACKING_URI (None: no tracking)."""
+    uri = _track_uri(getattr(args, "track", None), spec)
+    if uri is None:
+        return None
+    from tracking import Tracker
+
+    return Tracker(uri, spec, args.storage, warn=lambda m: log(args, f"warning: {m}"),
+                   log=lambda m: log(args, m))
+
+
+def _track_uri(option: str | None, spec: Any = None) -> str | None:
+    """Where to track (None: nowhere); the mlflow extra must be there if anywhere."""
+    import os
+
+    if option is None and getattr(spec, "tracking", None) is None \
+            and not os.environ.get("MLFLOW_TRACKING_URI"):
+        return None  # no tracking asked for: the tracking package is not even imported
+    from tracking import require_mlflow, tracking_uri
+
+    uri = tracking_uri(option, spec)
+    if uri is not None:
+        require_mlflow()
+    return uri
+
+
+def _run(args: argparse.Namespace, spec: Any, workers: int, tracker: Any) -> int:
+    from tuning import NothingToConfirm, Progress, describe, run_study, trial_target
+
     progress = None if args.quiet else Progress(trial_target(spec, args.trials))
     try:
         result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=workers,
-                           log=lambda m: log(args, m), progress=progress)
+                           log=lambda m: log(args, m), progress=progress,
+                           on_trial=tracker.trial_done if tracker is not None else None)
     except KeyboardInterrupt:
         print("Error: interrupted; the study is stored: run the same command to continue",
               file=sys.stderr)
@@ -154,3 +185,28 @@ def _show_table(info: dict[str, Any]) -> None:
                            if k in (info["metrics"] or []) and v is not None)
         tag = f" [{row['baseline']}]" if row["baseline"] else ""
         print(f"  trial {row['trial']}{tag}: {values}, deaths {row['deaths']:.0f}")
+
+
+@command
+def cmd_track(args: argparse.Namespace) -> int:
+    """Log a stored study to MLflow (trials, race, pick): what is there already is not sent
+    again, so it also completes a logging that fell behind."""
+    from tracking import sync_study
+    from tuning import load, mask_uri, stored_spec
+
+    uri = _track_uri(args.to)
+    if uri is None:
+        raise usage_error("give the MLflow tracking URI: --to http://127.0.0.1:5000 (or set "
+                          "MLFLOW_TRACKING_URI)")
+    study = load(read_storage(args), args.study)  # StudyNotFound: one line, exit 1
+    counts = sync_study(uri, study, stored_spec(study))
+    done = [f"{counts.added} trial runs added", f"{counts.completed} completed",
+            f"{counts.present} already there"]
+    if counts.duplicates:
+        done.append(f"{counts.duplicates} duplicates removed")
+    if counts.race or counts.pick:
+        done.append("race and pick logged" if counts.race and counts.pick else
+                    "race logged" if counts.race else "pick logged")
+    print(f"study `{study.study_name}` in MLflow at {mask_uri(uri)} (experiment "
+          f"`{study.study_name}`): {', '.join(done)}")
+    return 0

@@ -20,7 +20,7 @@ from gw_tune._base import COMMANDS as _COMMANDS
 from gw_tune._base import Command, UsageError, usage_error
 from gw_tune._reports import cmd_compare, cmd_dashboard, cmd_export, cmd_report, cmd_validate
 from gw_tune._simulate import cmd_simulate
-from gw_tune._tuning import cmd_confirm, cmd_run, cmd_show, cmd_studies
+from gw_tune._tuning import cmd_confirm, cmd_run, cmd_show, cmd_studies, cmd_track
 
 __all__ = ["build_parser", "main"]
 
@@ -77,6 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = _subcommand(sub, "report", cmd_report)
     options.add_stored_study(p, trial=True)
     p.add_argument("--out", metavar="DIR", help="report directory (default: runs/STUDY/report)")
+    p.add_argument("--track", metavar="URI",
+                   help="also log the study to the MLflow tracking server at URI and attach the "
+                        "report directory to its run (needs pip install -e '.[mlflow]')")
+
+    p = _subcommand(sub, "track", cmd_track)
+    options.add_stored_study(p)
+    p.add_argument("--to", metavar="URI",
+                   help="the MLflow tracking URI, e.g. http://127.0.0.1:5000 (default: "
+                        "MLFLOW_TRACKING_URI)")
 
     p = _subcommand(sub, "validate", cmd_validate)
     options.add_stored_study(p, trial=True)

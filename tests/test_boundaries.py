@@ -1,6 +1,6 @@
 """Package boundaries: each package is used through its `__init__` (`__all__`), never through
-another package's `_private` module, and the layers agent → tuning → reports → gw_tune point one
-way. Tests may reach into private modules; the packages may not."""
+another package's `_private` module, and the layers agent → tuning → reports → tracking → gw_tune
+point one way. Tests may reach into private modules; the packages may not."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = ("agent", "tuning", "reports", "gw_tune")
+LAYERS = ("agent", "tuning", "reports", "tracking", "gw_tune")
 """Lowest first: a package may import only those before it (and itself)."""
 SCRIPTS = "benchmarks"
 """Outside the layers: may use every package, through its public API."""

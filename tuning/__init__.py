@@ -30,10 +30,12 @@ from tuning._schema import (
                          baseline_trials,
                          benchmark_record,
                          fail_reason,
+                         latest_holdout,
                          runs_frame,
                          stored_fingerprint,
                          stored_holdout,
                          stored_pick,
+                         stored_provenance,
                          stored_spec,
                          trial_params,
                          trial_with_params,
@@ -50,6 +52,7 @@ from tuning._spec import (
                          SelectionSpec,
                          StudySpec,
                          load_study,
+                         mask_uri,
                          parse_study,
                          resolve_study_path,
 )
@@ -59,7 +62,7 @@ from tuning._storage import DEFAULT_STORAGE, describe, open_storage
 __all__ = [
     # study files
     "CONFIRM_FIRST_DRAW", "DEATH_AGGREGATES", "HOLDOUT_FIRST_DRAW", "SAMPLERS", "ConfigError",
-    "SelectionSpec", "StudySpec", "check_options", "load_study", "parse_study",
+    "SelectionSpec", "StudySpec", "check_options", "load_study", "mask_uri", "parse_study",
     "resolve_study_path",
     # running
     "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "die_with_parent",
@@ -70,8 +73,9 @@ __all__ = [
     # storages and stored studies
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
     "baseline_trial", "baseline_trials", "benchmark_record", "describe", "fail_reason",
-    "feasible", "list_studies", "load", "metric_names", "open_storage", "runs_frame",
-    "stored_fingerprint", "stored_holdout", "stored_pick", "stored_spec", "summary",
+    "feasible", "latest_holdout", "list_studies", "load", "metric_names", "open_storage",
+    "runs_frame", "stored_fingerprint", "stored_holdout", "stored_pick", "stored_provenance",
+    "stored_spec", "summary",
     "trial_params", "trial_with_params", "wall_time", "write_benchmark_record", "write_holdout",
     # statistics
     "holm", "holm_adjusted", "paired", "rate_bounds", "rate_interval",

@@ -10,6 +10,8 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
+from tuning._spec import mask_uri
+
 PACKAGES = ("numpy", "scipy", "pandas", "numba", "optuna", "matplotlib", "pyyaml", "sqlalchemy")
 
 
@@ -41,7 +43,8 @@ def provenance(command: list[str] | None = None, **extra: object) -> dict[str, o
         "packages": versions,
         "host": socket.gethostname(),
         "platform": platform.platform(),
-        "command": " ".join(command if command is not None else ["gw-tune", *sys.argv[1:]]),
+        "command": " ".join(mask_uri(word) for word in  # no password is ever stored
+                            (command if command is not None else ["gw-tune", *sys.argv[1:]])),
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         **extra,
     }

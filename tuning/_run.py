@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import optuna
 from optuna.study import StudyDirection
-from optuna.trial import TrialState
+from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
 from tuning import _schema as schema
@@ -170,9 +170,11 @@ def check_fingerprint(spec: StudySpec, study: optuna.Study) -> None:
 
 def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers: int = 1,
               log: Callable[[str], None] = lambda _: None,
-              progress: Callable[[optuna.Study, float, int], None] | None = None) -> RunSummary:
+              progress: Callable[[optuna.Study, float, int], None] | None = None,
+              on_trial: Callable[[FrozenTrial], None] | None = None) -> RunSummary:
     """Run `spec` until the study holds `trials` COMPLETE trials (across restarts and workers);
-    `trial_target` says how many a study that searches nothing needs."""
+    `trial_target` says how many a study that searches nothing needs. `on_trial` is told of each
+    trial this run stores, as stored (experiment tracking)."""
     check_run(spec, trials, workers)
     where = describe(storage_url)
     storage = open_storage(storage_url)
@@ -229,7 +231,8 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                 spec, study, build_sampler(spec.sampler, seed, spec), target=trials,
                 workers=workers, stop=stop, log=log, session=session_key,
                 on_evaluators=record_evaluators,
-                progress=(lambda: progress(study, start, before)) if progress else lambda: None)
+                progress=(lambda: progress(study, start, before)) if progress else lambda: None,
+                on_trial=on_trial or (lambda _: None))
             overheads, samplings = searched.overheads, searched.samplings
             overhead_cpu = searched.overhead_cpu
     finally:  # other sessions stop counting on this one's trials (see `_search.Search.margin`)

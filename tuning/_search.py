@@ -436,15 +436,17 @@ def _fail_stale(study: optuna.Study, storage: BaseStorage) -> None:
 def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSampler, *,
            target: int, workers: int, stop: Any, log: Callable[[str], None], session: str = "",
            on_evaluators: Callable[[list[str]], None] = lambda _: None,
-           progress: Callable[[], None] = lambda: None) -> Search:
+           progress: Callable[[], None] = lambda: None,
+           on_trial: Callable[[FrozenTrial], None] = lambda _: None) -> Search:
     """Ask, evaluate and tell until the study holds `target` COMPLETE trials, `stop` is set, or
     `MAX_FAILURES` trials fail in a row; returns the search, its overheads measured
-    (`Search.overheads`, `Search.samplings`, `Search.overhead_cpu`)."""
+    (`Search.overheads`, `Search.samplings`, `Search.overhead_cpu`). `on_trial` sees each trial
+    as stored, within the overhead (experiment tracking: it must return at once)."""
     state = Search(spec, study, sampler, session)
     flight: collections.deque[_Ticket] = collections.deque()
     try:
         _loop(state, flight, target=target, workers=workers, stop=stop, log=log,
-              on_evaluators=on_evaluators, progress=progress)
+              on_evaluators=on_evaluators, progress=progress, on_trial=on_trial)
         return state
     except BaseException:  # a second Ctrl-C, a dead evaluator: nothing claimed stays RUNNING
         for ticket in flight:
@@ -454,7 +456,7 @@ def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSa
 
 def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, workers: int,
           stop: Any, log: Callable[[str], None], on_evaluators: Callable[[list[str]], None],
-          progress: Callable[[], None]) -> None:
+          progress: Callable[[], None], on_trial: Callable[[FrozenTrial], None]) -> None:
     spec, study = state.spec, state.study
     depth = 1 if workers == 1 else 2 * workers
     with _evaluators(spec, workers) as pool:
@@ -489,6 +491,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             busy = _clock()
             flight.popleft()
             stored = state.tell(ticket, outcome, target=target, behind=len(flight))
+            on_trial(stored)
             if stored.state == TrialState.COMPLETE:
                 state.complete += 1
                 streak = 0

@@ -40,7 +40,7 @@ TUNABLE: tuple[str, ...] = tuple(n for n in Params.field_names() if n != "iterat
 
 KEYS: dict[str, tuple[str, ...]] = {
     "": ("name", "description", "suite", "fixed", "search", "objectives", "constraints",
-         "sampler", "baselines", "selection", "confirm", "aim"),
+         "sampler", "baselines", "selection", "confirm", "aim", "tracking"),
     "suite": ("envs", "draws", "iterations", "seed"),
     "search.*": ("type", "low", "high", "log", "step", "choices", "above", "max"),
     "objectives[]": ("metric", "direction"),
@@ -49,6 +49,7 @@ KEYS: dict[str, tuple[str, ...]] = {
     "selection": ("rule", "margin"),
     "confirm": ("candidates", "block", "blocks", "finalists", "confidence", "reference"),
     "aim": ("beat",),
+    "tracking": ("mlflow",),
 }
 """Every key a study file may hold, by section (docs/studies.md documents each: a test checks)."""
 
@@ -147,6 +148,10 @@ class StudySpec:
     """A baseline the search aims to beat: a trial no better than it on the search draws in some
     objective counts as infeasible there (`aim_constraints`), so the sampler concentrates on the
     region that dominates it. None: the search covers the whole front."""
+    tracking: str | None = dataclasses.field(default=None, compare=False)
+    """`tracking.mlflow`: the MLflow tracking URI the main job logs to (None: no tracking unless
+    `--track` or MLFLOW_TRACKING_URI says so). Where the study is logged, not what it is: not part
+    of the fingerprint, and stored with any password masked (`mask_uri`)."""
     path: str = ""
 
     def meaning(self) -> dict[str, Any]:
@@ -185,7 +190,8 @@ class StudySpec:
             "constraints": self.constraints, "sampler": dataclasses.asdict(self.sampler),
             "baselines": list(self.baselines), "selection": dataclasses.asdict(self.selection),
             "confirm": dataclasses.asdict(self.confirm),
-            **({"aim": {"beat": self.aim}} if self.aim else {})}))
+            **({"aim": {"beat": self.aim}} if self.aim else {}),
+            **({"tracking": {"mlflow": mask_uri(self.tracking)}} if self.tracking else {})}))
 
     def aim_constraints(self) -> dict[str, tuple[str, float]]:
         """The search's constraints that `aim` adds: name → (objective metric, sign), where the
@@ -269,7 +275,8 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
         baselines=baselines,
         selection=_parse_selection(c, top.get("selection", {}), objectives),
         confirm=_parse_confirm(c, top.get("confirm", {}), baselines),
-        aim=_parse_aim(c, top.get("aim", {}), baselines), path=source)
+        aim=_parse_aim(c, top.get("aim", {}), baselines),
+        tracking=_parse_tracking(c, top.get("tracking", {})), path=source)
     _check_corners(c, spec)
     _check_limits(c, spec)
     return spec
@@ -605,6 +612,26 @@ def _parse_aim(c: _Checker, data: Any, baselines: tuple[str, ...]) -> str | None
         raise c.fail("aim.beat", f"must be one of the study's baselines ({shown}), got "
                      f"{beat!r}{did_you_mean(str(beat), baselines)}")
     return beat
+
+
+def _parse_tracking(c: _Checker, data: Any) -> str | None:
+    m = c.mapping(data, "tracking")
+    uri = m.get("mlflow")
+    if uri is not None and (not isinstance(uri, str) or not uri.strip()):
+        raise c.fail("tracking.mlflow", f"must be an MLflow tracking URI such as "
+                     f"http://127.0.0.1:5000, got {mask_uri(str(uri))!r}")
+    return uri.strip() if uri else None
+
+
+def mask_uri(uri: str) -> str:
+    """`uri` with the password of its user part (`scheme://user:PASSWORD@host/…`) replaced by
+    `***`: for every URI gw-tune prints or stores (tracking URIs, the command line)."""
+    scheme, sep, rest = uri.partition("://")
+    netloc, slash, path = rest.partition("/")
+    if not sep or "@" not in netloc or ":" not in netloc.rsplit("@", 1)[0]:
+        return uri
+    userinfo, host = netloc.rsplit("@", 1)
+    return f"{scheme}://{userinfo.split(':', 1)[0]}:***@{host}{slash}{path}"
 
 
 def _check_corners(c: _Checker, spec: StudySpec) -> None:
