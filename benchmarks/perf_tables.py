@@ -265,6 +265,25 @@ def cli_latency(runs: list[dict]) -> str:
             "\n\n" + table(["command", "wall (min / median / max)", "target"], rows))
 
 
+def tracking_overhead(runs: list[dict]) -> str:
+    def col(run: str, key: str, fmt: str = "{:.2f}", unit: str = " ms") -> str:
+        return spread([dig(r, run, key) for r in runs], fmt, unit)
+
+    rows = [["untracked", col("untracked", "overhead_ms_mean"),
+             col("untracked", "overhead_ms_median"), "", "", ""],
+            ["tracked (background logger process)", col("tracked", "overhead_ms_mean"),
+             col("tracked", "overhead_ms_median"), col("tracked", "call_ms_mean", "{:.3f}"),
+             f"**{spread([r.get('added_ms_per_trial') for r in runs], '{:+.2f}', ' ms')}**",
+             "≤ 10 ms"]]
+    logged = [(dig(r, "tracked", "logged_when_search_ended"), dig(r, "tracked", "trials"),
+               dig(r, "tracked", "logged_after_sync"), dig(r, "tracked", "final_sync_s"))
+              for r in runs]
+    notes = "; ".join(f"{a} of {n} trial runs in MLflow when the search ended, {b} after the "
+                      f"final sync ({s:.1f} s)" for a, n, b, s in logged)
+    return (table(["run", "overhead per trial, mean", "median", "tracking call, mean",
+                   "added per trial", "target"], rows) + f"\n\n{notes}.")
+
+
 BENCHMARKS: dict[str, tuple[str, str, str, Callable[[list[dict]], str]]] = {
     # name: (title, what it measures, the command that records it, renderer)
     "agent_speed": (
@@ -319,6 +338,14 @@ BENCHMARKS: dict[str, tuple[str, str, str, Callable[[list[dict]], str]]] = {
         "One parameter set evaluated on disjoint blocks of the study's draws: the standard "
         "deviation between blocks is the noise a single trial's values carry.",
         "python benchmarks/perf_tables.py record objective_noise", objective_noise),
+    "tracking_overhead": (
+        "MLflow tracking: the parent's cost per trial",
+        "The final study with `iterations: 2` (a near-free objective), 200 trials, `--workers 1`, "
+        "untracked and then tracked to a local `mlflow server` (SQLite backend) the script "
+        "starts: the search loop's time outside the evaluations per trial, and the tracking "
+        "call's own time. The runs are sent by a background process, which a near-free study "
+        "outruns; the main job's final sync then waits for it ([tracking.md](tracking.md)).",
+        "python benchmarks/perf_tables.py record tracking_overhead", tracking_overhead),
     "cli_latency": (
         "Command-line latency",
         "Each command in a fresh process, as a shell runs it, 5 times interleaved.",

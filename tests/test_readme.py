@@ -107,6 +107,8 @@ def test_every_shell_command_in_the_docs_is_real(page, command, monkeypatch):
         check_script(args[0], args[1:], monkeypatch)
     elif Path(program).name == "pip":
         check_pip(args)
+    elif Path(program).name == "mlflow":  # the tracking server docs/tracking.md starts
+        assert args[:1] == ["server"] and any(d.startswith("mlflow") for d in EXTRAS["mlflow"])
     elif Path(program).name in ("ruff", "mypy"):
         assert any(dep.startswith(Path(program).name) for dep in EXTRAS["lint"]), \
             f"{program} is not in the lint extra"

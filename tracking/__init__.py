@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import optuna
@@ -73,9 +74,9 @@ class _Syncing(StudyLog):
         self.uri = uri
         super().__init__(mlflow, study, spec)
 
-    def sync(self) -> Counts:
+    def sync(self, on_run: Callable[[int], None] = lambda _: None) -> Counts:
         try:
-            return super().sync()
+            return super().sync(on_run)
         except Exception as exc:  # noqa: BLE001
             raise RuntimeError(f"MLflow at {mask_uri(self.uri)} stopped taking the study's runs "
                                f"({_reason(exc, self.uri)}); run the same command again to log "

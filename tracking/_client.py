@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ PATIENT = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_BACKOFF_
 retry for minutes against a server that is down."""
 BRISK = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10"}
 """The background logger's: it retries on its own, without holding the study's end up."""
-LIMITS = {"metrics": 1000, "params": 100, "tags": 100}  # MLflow's per-log_batch limits
+LIMITS = {"metrics": 800, "params": 100, "tags": 100}  # MLflow's per-log_batch limits (1000 in all)
 
 
 @dataclasses.dataclass
@@ -122,22 +122,21 @@ class StudyLog:
     # ----------------------------------------------------------------------------- sending
 
     def _batch(self, run_id: str, record: rec.RunRecord, *, params: bool = True) -> None:
+        """The record's metrics, params and tags in one log_batch (several only past MLflow's
+        limits: the `logged` mark then goes in the last one, so a batch cut short lacks it)."""
         from mlflow.entities import Metric, Param, RunTag
 
         stamp = record.end_ms or record.start_ms or 0
         metrics = [Metric(k, v, stamp, 0) for k, v in record.metrics.items()]
         sent_params = [Param(k, v) for k, v in record.params.items()] if params else []
-        # The `logged` mark goes last: a batch cut short leaves it off.
         tags = [RunTag(k, v) for k, v in record.tags.items() if k != rec.LOGGED]
-        for part in (_chunks(metrics, LIMITS["metrics"]), _chunks(sent_params, LIMITS["params"]),
-                     _chunks(tags, LIMITS["tags"])):
-            for chunk in part:
-                kind = type(chunk[0]).__name__
-                self.mlflow.log_batch(run_id, metrics=chunk if kind == "Metric" else [],
-                                      params=chunk if kind == "Param" else [],
-                                      tags=chunk if kind == "RunTag" else [])
-        if rec.LOGGED in record.tags:
-            self.mlflow.set_tag(run_id, rec.LOGGED, record.tags[rec.LOGGED])
+        tags += [RunTag(rec.LOGGED, record.tags[rec.LOGGED])] if rec.LOGGED in record.tags else []
+        while metrics or sent_params or tags:
+            self.mlflow.log_batch(run_id, metrics=metrics[:LIMITS["metrics"]],
+                                  params=sent_params[:LIMITS["params"]],
+                                  tags=tags[:LIMITS["tags"]])
+            metrics, sent_params, tags = (metrics[LIMITS["metrics"]:],
+                                          sent_params[LIMITS["params"]:], tags[LIMITS["tags"]:])
 
     def log_trial(self, trial: FrozenTrial) -> None:
         """Create, or complete, the run of a finished trial; nothing if it is complete."""
@@ -167,10 +166,13 @@ class StudyLog:
         self.mlflow.set_terminated(run_id, status=record.status, end_time=record.end_ms)
         self.runs[trial.number] = self.mlflow.get_run(run_id) if existing is not None else run
 
-    def sync(self) -> Counts:
-        """Everything the stored study holds: its finished trials, race and pick."""
-        for trial in self.study.get_trials(deepcopy=False, states=FINISHED):
+    def sync(self, on_run: Callable[[int], None] = lambda _: None) -> Counts:
+        """Everything the stored study holds: its finished trials, race and pick; `on_run` is
+        told how many trials are left after each one."""
+        trials = self.study.get_trials(deepcopy=False, states=FINISHED)
+        for done, trial in enumerate(trials, 1):
             self.log_trial(trial)
+            on_run(len(trials) - done)
         self.log_race_and_pick()
         self.mlflow.set_terminated(self.parent, status="FINISHED")
         return self.counts

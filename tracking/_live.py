@@ -24,8 +24,10 @@ from optuna.trial import FrozenTrial
 
 from tuning import StudySpec, die_with_parent, mask_uri, signals_held
 
-FINISH_WAIT = float(os.environ.get("GW_TUNE_TRACK_WAIT", "30"))
-"""Seconds the main job waits at its end for the logger's final sync."""
+FINISH_WAIT = float(os.environ.get("GW_TUNE_TRACK_WAIT", "20"))
+"""Seconds the main job waits at its end for a logger that sends nothing: every run it logs in
+the final sync starts the wait again (up to `MAX_WAIT` in all)."""
+MAX_WAIT = 300.0
 MAX_DELAY = 10.0
 """Most seconds between two attempts of a logger that fell behind."""
 LOGGER_NICENESS = 5
@@ -80,13 +82,20 @@ class Tracker:
         done: dict[str, Any] | None = None
         try:
             self.inbox.put(("finish", None))
-            deadline = time.monotonic() + FINISH_WAIT
+            start = time.monotonic()
+            deadline, told = start + FINISH_WAIT, False
             while done is None and time.monotonic() < deadline and self.process.is_alive():
                 try:
                     kind, body = self.outbox.get(timeout=min(0.5, FINISH_WAIT))
                 except queue.Empty:
                     continue
-                if kind == "done":
+                if kind == "left":
+                    deadline = min(time.monotonic() + FINISH_WAIT, start + MAX_WAIT)
+                    if body >= 20 and not told:
+                        told = True
+                        self.log(f"tracking: logging the last {body} trial runs to MLflow "
+                                 f"(Ctrl-C leaves them to `gw-tune track`)")
+                elif kind == "done":
                     done = body
                 elif kind in ("behind", "failed"):
                     self._fell_behind(body)
@@ -102,7 +111,7 @@ class Tracker:
                 self.process.join()
         if done is not None:
             self.log(f"tracking: study `{self.spec.name}` is up to date in MLflow at "
-                     f"{mask_uri(self.uri)} ({done['added']} runs added by the final sync)")
+                     f"{mask_uri(self.uri)} ({done['added']} trial runs logged)")
         return done
 
 
@@ -145,9 +154,10 @@ def _logger_main(uri: str, spec: StudySpec, storage_url: str | None, inbox: Any,
                 study_log.refresh()
             stale = False
             if finish:
-                outbox.put(("done", dataclasses.asdict(study_log.sync())))
+                counts = study_log.sync(on_run=lambda left: outbox.put(("left", left)))
+                outbox.put(("done", dataclasses.asdict(counts)))
                 return
-            while pending:
+            if pending:  # one at a time: a `finish` is seen between two trials
                 study_log.log_trial(storage.get_trial(pending[0]))
                 pending.pop(0)
             delay = 1.0
