@@ -12,7 +12,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import threading
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +32,8 @@ PATIENT = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "2", "MLFLOW_HTTP_REQUEST_BACKOFF_
 retry for minutes against a server that is down."""
 BRISK = {"MLFLOW_HTTP_REQUEST_MAX_RETRIES": "0", "MLFLOW_HTTP_REQUEST_TIMEOUT": "10"}
 """The background logger's: it retries on its own, without holding the study's end up."""
+SENDERS = 4
+"""Runs sent at the same time (threads of the logging process or of `gw-tune track`)."""
 LIMITS = {"metrics": 800, "params": 100, "tags": 100}  # MLflow's per-log_batch limits (1000 in all)
 
 
@@ -71,6 +75,7 @@ class StudyLog:
         self.runs: dict[int, Any] = {}
         """Trial number → its MLflow run (the run info and data as last read)."""
         self.counts = Counts()
+        self.lock = threading.Lock()  # `log_trials` sends from several threads
         self.refresh()
 
     # ----------------------------------------------------------------------------- finding
@@ -142,11 +147,12 @@ class StudyLog:
         """Create, or complete, the run of a finished trial; nothing if it is complete."""
         if trial.state not in FINISHED:
             return
-        record = rec.trial_record(self.study, self.spec, trial)
+        record = rec.trial_record(self.key, self.spec, trial)
         existing = self.runs.get(trial.number)
         if existing is not None and existing.data.tags.get(rec.LOGGED) \
                 and existing.info.status == record.status:
-            self.counts.present += 1
+            with self.lock:
+                self.counts.present += 1
             return
         if existing is None:
             run = self.mlflow.create_run(
@@ -155,10 +161,12 @@ class StudyLog:
                       rec.TRIAL: record.tags[rec.TRIAL], rec.PARENT: self.parent})
             run_id = run.info.run_id
             self.runs[trial.number] = run
-            self.counts.added += 1
+            with self.lock:
+                self.counts.added += 1
         else:
             run_id = existing.info.run_id
-            self.counts.completed += 1
+            with self.lock:
+                self.counts.completed += 1
         # A param once logged cannot change: a run completed later skips those it holds.
         held = existing.data.params if existing is not None else {}
         record.params = {k: v for k, v in record.params.items() if k not in held}
@@ -166,13 +174,22 @@ class StudyLog:
         self.mlflow.set_terminated(run_id, status=record.status, end_time=record.end_ms)
         self.runs[trial.number] = self.mlflow.get_run(run_id) if existing is not None else run
 
+    def log_trials(self, trials: list[FrozenTrial],
+                   on_run: Callable[[int], None] = lambda _: None) -> None:
+        """`log_trial` for each, `SENDERS` at a time (each run is three round trips, most of
+        them waiting for the server); `on_run` is told how many are left after each one. The
+        first failure stops it, once the runs under way have ended."""
+        pool = ThreadPoolExecutor(SENDERS, thread_name_prefix="gw-tune-mlflow")
+        try:
+            for left, _ in enumerate(pool.map(self.log_trial, trials)):
+                on_run(len(trials) - left - 1)
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
     def sync(self, on_run: Callable[[int], None] = lambda _: None) -> Counts:
         """Everything the stored study holds: its finished trials, race and pick; `on_run` is
         told how many trials are left after each one."""
-        trials = self.study.get_trials(deepcopy=False, states=FINISHED)
-        for done, trial in enumerate(trials, 1):
-            self.log_trial(trial)
-            on_run(len(trials) - done)
+        self.log_trials(self.study.get_trials(deepcopy=False, states=FINISHED), on_run)
         self.log_race_and_pick()
         self.mlflow.set_terminated(self.parent, status="FINISHED")
         return self.counts

@@ -122,7 +122,7 @@ def _logger_main(uri: str, spec: StudySpec, storage_url: str | None, inbox: Any,
         signal.signal(sig, signal.SIG_IGN)  # the parent decides when it ends
     die_with_parent(parent)
     os.nice(LOGGER_NICENESS)
-    from tracking._client import BRISK, StudyLog, client, http_settings
+    from tracking._client import BRISK, SENDERS, StudyLog, client, http_settings
     from tuning import load, open_storage
 
     http_settings(BRISK)
@@ -157,9 +157,10 @@ def _logger_main(uri: str, spec: StudySpec, storage_url: str | None, inbox: Any,
                 counts = study_log.sync(on_run=lambda left: outbox.put(("left", left)))
                 outbox.put(("done", dataclasses.asdict(counts)))
                 return
-            if pending:  # one at a time: a `finish` is seen between two trials
-                study_log.log_trial(storage.get_trial(pending[0]))
-                pending.pop(0)
+            if pending:  # a few at a time: a `finish` is seen between two turns
+                turn = pending[:SENDERS]
+                study_log.log_trials([storage.get_trial(trial_id) for trial_id in turn])
+                del pending[:len(turn)]
             delay = 1.0
         except Exception as exc:  # noqa: BLE001 — any failure: keep the ids, say so, retry later
             stale = True

@@ -104,10 +104,11 @@ def study_record(study: optuna.Study, spec: StudySpec) -> RunRecord:
     return RunRecord(name=spec.name, tags=tags, params=params, status="RUNNING")
 
 
-def trial_record(study: optuna.Study, spec: StudySpec, trial: FrozenTrial) -> RunRecord:
-    """A finished trial's child run (`parentRunId` is added when it is sent)."""
+def trial_record(key: str, spec: StudySpec, trial: FrozenTrial) -> RunRecord:
+    """A finished trial's child run in the study of `study_id` `key` (`parentRunId` is added
+    when it is sent)."""
     baseline = baseline_name(trial)
-    tags = {KIND: "trial", STUDY_ID: study_id(study), FINGERPRINT: spec.fingerprint,
+    tags = {KIND: "trial", STUDY_ID: key, FINGERPRINT: spec.fingerprint,
             TRIAL: str(trial.number), "state": trial.state.name, LOGGED: "1"}
     if baseline:
         tags["baseline"] = baseline
