@@ -30,10 +30,12 @@ from tuning._schema import (
                          baseline_trials,
                          benchmark_record,
                          fail_reason,
+                         latest_holdout,
                          runs_frame,
                          stored_fingerprint,
                          stored_holdout,
                          stored_pick,
+                         stored_provenance,
                          stored_spec,
                          trial_params,
                          trial_with_params,
@@ -51,6 +53,7 @@ from tuning._spec import (
                          SelectionSpec,
                          StudySpec,
                          load_study,
+                         mask_uri,
                          parse_study,
                          resolve_study_path,
 )
@@ -60,7 +63,7 @@ from tuning._storage import DEFAULT_STORAGE, connection_lost, describe, open_sto
 __all__ = [
     # study files
     "CONFIRM_FIRST_DRAW", "DEATH_AGGREGATES", "HOLDOUT_FIRST_DRAW", "SAMPLERS", "ConfigError",
-    "SelectionSpec", "StudySpec", "check_options", "load_study", "parse_study",
+    "SelectionSpec", "StudySpec", "check_options", "load_study", "mask_uri", "parse_study",
     "resolve_study_path",
     # running
     "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "die_with_parent",
@@ -71,10 +74,10 @@ __all__ = [
     # storages and stored studies
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
     "baseline_trial", "baseline_trials", "benchmark_record", "connection_lost", "describe",
-    "fail_reason", "feasible", "hide_password", "hide_passwords", "list_studies", "load",
-    "metric_names", "open_storage", "runs_frame", "stored_fingerprint", "stored_holdout",
-    "stored_pick", "stored_spec", "summary", "trial_params", "trial_with_params", "wall_time",
-    "write_benchmark_record", "write_holdout",
+    "fail_reason", "feasible", "hide_password", "hide_passwords", "latest_holdout",
+    "list_studies", "load", "metric_names", "open_storage", "runs_frame", "stored_fingerprint",
+    "stored_holdout", "stored_pick", "stored_provenance", "stored_spec", "summary",
+    "trial_params", "trial_with_params", "wall_time", "write_benchmark_record", "write_holdout",
     # statistics
     "holm", "holm_adjusted", "paired", "rate_bounds", "rate_interval",
 ]
