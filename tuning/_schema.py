@@ -13,7 +13,8 @@ Study attrs:
                          `worker_seeds` (its one sampler's), `workers` (its own id and its
                          evaluators', which the reaper judges) and `ended` once its search stops
     race:<id>:meta       a confirmation race: settings, reference, candidates, complete_at_start
-    race:<id>:block:<b>  its block b: the draws and every candidate's runs
+    race:<id>:block:<b>  its block b: the draws and every candidate's runs (packed as a trial's;
+                         JSON lists in older studies, still read)
     pick                 the last finished race's pick (`Pick`)
     holdout:<t>:<s>:<n>  the held-out test of trial t on n draws of suite seed s (`reports.
                          _validate.Validation.to_record`: per-draw means, differences, death
@@ -25,7 +26,8 @@ Trial attrs:
     result               one attr (one row to write and read on an RDB storage) holding:
       worker             the id of the process that evaluated it (`tuning._storage.worker_id`)
       agent_params       the full agent `Params` it ran
-      runs               its per-(draw, environment) metrics, as columns
+      runs               its per-(draw, environment) metrics, as columns packed by
+                         `tuning._columns` (gw-tune 0.2 stored them as JSON lists; still read)
       aggregates         the metric means, `deaths` and `death_rate` over those runs
       wall_time          seconds spent in the evaluation
     (gw-tune before 0.2 stored those five as attrs of their own; they are still read.)
@@ -49,6 +51,7 @@ import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
+from tuning import _columns as columns
 from tuning._spec import ConfigError, StudySpec, parse_study
 
 # ----------------------------------------------------------------------------- names
@@ -85,12 +88,20 @@ class NotAGwTuneStudy(LookupError):
 
 # ----------------------------------------------------------------------------- trials
 
-def result_attrs(params: Params, runs: dict[str, list[Any]], aggregates: dict[str, float],
+def result_attrs(params: Params, runs: dict[str, Any], aggregates: dict[str, float],
                  wall: float, worker: str) -> dict[str, Any]:
     """The user attrs of a complete trial: who ran it, the full parameter set, every run's
-    metrics (as columns), their aggregates and the objective's wall time."""
-    return {ATTR_RESULT: {ATTR_WORKER: worker, ATTR_PARAMS: params.to_dict(), ATTR_RUNS: runs,
-                          ATTR_AGGREGATES: aggregates, ATTR_WALL: wall}}
+    metrics (columns, packed here unless `pack_runs` packed them already), their aggregates and
+    the objective's wall time."""
+    return {ATTR_RESULT: {ATTR_WORKER: worker, ATTR_PARAMS: params.to_dict(),
+                          ATTR_RUNS: pack_runs(runs), ATTR_AGGREGATES: aggregates,
+                          ATTR_WALL: wall}}
+
+
+def pack_runs(runs: dict[str, list[Any]]) -> dict[str, Any]:
+    """Per-run columns as stored (`tuning._columns`); the evaluators pack their own, so the
+    search loop does not."""
+    return columns.pack(runs)
 
 
 def _field(trial: FrozenTrial, key: str) -> Any:
@@ -139,8 +150,8 @@ def trial_params(trial: FrozenTrial) -> Params:
 
 
 def runs_frame(trial: FrozenTrial) -> pd.DataFrame:
-    """The per-(draw, environment) metrics a trial stored."""
-    return pd.DataFrame(_field(trial, ATTR_RUNS))
+    """The per-(draw, environment) metrics a trial stored (packed, or as JSON lists before)."""
+    return pd.DataFrame(columns.unpack(_field(trial, ATTR_RUNS)))
 
 
 def aggregates(trial: FrozenTrial) -> dict[str, float]:
@@ -357,12 +368,16 @@ def race_blocks(study: optuna.Study, race: str) -> list[dict[str, Any]]:
     attrs = study.user_attrs
     blocks: list[dict[str, Any]] = []
     while _race_key(race, f"block:{len(blocks) + 1}") in attrs:
-        blocks.append(attrs[_race_key(race, f"block:{len(blocks) + 1}")])
+        block = attrs[_race_key(race, f"block:{len(blocks) + 1}")]
+        blocks.append({**block, "runs": {trial: columns.unpack(runs)
+                                         for trial, runs in block["runs"].items()}})
     return blocks
 
 
 def write_race_block(study: optuna.Study, race: str, number: int, block: dict[str, Any]) -> None:
-    study.set_user_attr(_race_key(race, f"block:{number}"), block)
+    """Store block `number`: `block["runs"]` holds every candidate's columns (packed here)."""
+    packed = {trial: columns.pack(runs) for trial, runs in block["runs"].items()}
+    study.set_user_attr(_race_key(race, f"block:{number}"), {**block, "runs": packed})
 
 
 def _holdout_key(trial: int, seed: int, draws: int) -> str:

@@ -58,7 +58,7 @@ it has work (it queues trials ahead, so they do not starve for it)."""
 class Outcome:
     """What an evaluator sends back for one parameter set."""
 
-    runs: dict[str, list[Any]] | None
+    runs: dict[str, Any] | None  # packed (`schema.pack_runs`)
     aggregates: dict[str, float] | None
     wall: float
     worker: str
@@ -75,7 +75,7 @@ def evaluate_params(spec: StudySpec, values: dict[str, Any]) -> Outcome:
         if bad:
             raise ValueError(f"objective {', '.join(bad)} is not finite: "
                              f"{[agg[o.metric] for o in spec.objectives]}")
-        columns = {str(k): v for k, v in runs.to_dict(orient="list").items()}
+        columns = schema.pack_runs({str(k): v for k, v in runs.to_dict(orient="list").items()})
         return Outcome(columns, agg, time.perf_counter() - start, worker_id())
     except Exception as exc:  # noqa: BLE001 — the trial fails with its reason, the search goes on
         return Outcome(None, None, time.perf_counter() - start, worker_id(),
