@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.ndimage import gaussian_filter
 
 from agent import _envstore
 from agent._errors import ConfigError
@@ -111,6 +110,8 @@ def build_layers(env_seed: int, side: int, magnitudes: int) -> tuple[np.ndarray,
     Layer-major, each layer is contiguous: the filter, the scaling and the sines run faster on
     it and compute the same numbers (tests/agent/test_environment.py holds them to the contract).
     """
+    from scipy.ndimage import gaussian_filter  # here: naming an environment needs no SciPy
+
     rng = np.random.default_rng(env_seed)
     raw = rng.standard_normal((side, side, magnitudes))
     # Each layer filtered on its own: sigma 0 on the magnitude axis skips it, and gives the same

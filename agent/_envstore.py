@@ -33,7 +33,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import platformdirs
-import scipy
 
 from agent._errors import ConfigError
 
@@ -141,6 +140,8 @@ def build_id() -> str:
         )
     except ImportError:  # a NumPy that moved it: the version alone still separates builds
         features = {}
+    import scipy  # here: opening the cache's module needs no SciPy
+
     simd = zlib.crc32(",".join(sorted(k for k, on in features.items() if on)).encode())
     return (f"numpy {np.__version__}, scipy {scipy.__version__}, {platform.machine()} "
             f"{sys.byteorder}, simd {simd:08x}")

@@ -14,13 +14,10 @@ import numpy as np
 from agent._environment import Environment
 from agent._errors import ConfigError
 from agent._kernel import run_kernel, warm_up
+from agent._metrics import METRICS
 from agent._params import Params
 from agent._reference import run_reference
 from agent._variants import variant_flags
-
-METRICS: tuple[str, ...] = ("MH", "MWG", "FH", "HSD", "NI", "WGFP", "MTI")
-"""The paper's metrics, in its table order."""
-REGIMES: tuple[str, ...] = ("good", "risk", "critical")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -71,6 +71,17 @@ def emit(args: argparse.Namespace, data: Any, table: Callable[[], None], rows: A
         table()
 
 
+def text_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
+    """Rows as a plain table, every column right-aligned under its name (as pandas'
+    `to_string(index=False)` prints them), without importing pandas."""
+    cells = [[str(row.get(c)) for c in columns] for row in rows]
+    numeric = [all(isinstance(row.get(c), (int, float)) for row in rows) for c in columns]
+    widths = [max(len(c), *(len(r[i]) for r in cells)) + numeric[i]  # numbers: a sign's room
+              for i, c in enumerate(columns)]
+    return "\n".join(" ".join(v.rjust(w) for v, w in zip(r, widths, strict=True))
+                     for r in [columns, *cells])
+
+
 def records(frame: Any) -> list[dict[str, Any]]:
     """A DataFrame's rows as JSON-ready dicts: NaN becomes null, numpy scalars plain numbers."""
     rows = frame.astype(object).where(frame.notna(), None).to_dict(orient="records")

@@ -7,7 +7,7 @@ import sys
 import time
 from typing import Any
 
-from gw_tune._base import command, emit, log, read_storage, usage_error
+from gw_tune._base import command, emit, log, read_storage, text_table, usage_error
 
 
 @command
@@ -105,14 +105,11 @@ def cmd_confirm(args: argparse.Namespace) -> int:
 @command
 def cmd_studies(args: argparse.Namespace) -> int:
     """List the studies in a storage with their trial counts."""
-    import pandas as pd
-
     from tuning import list_studies
 
     rows = list_studies(read_storage(args))
     columns = ["study", "complete", "failed", "running", "waiting", "feasible", "fingerprint"]
-    emit(args, rows, lambda: print(pd.DataFrame(rows, columns=columns).to_string(index=False)
-                                   if rows else "(no studies)"))
+    emit(args, rows, lambda: print(text_table(rows, columns) if rows else "(no studies)"))
     return 0
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import optuna
@@ -20,6 +21,29 @@ class StudyNotFound(LookupError):
 def feasible(trial: FrozenTrial) -> bool:
     """COMPLETE with every constraint value ≤ 0 (Optuna 5's rule)."""
     return trial.state == TrialState.COMPLETE and all(v <= 0 for v in trial.constraints.values())
+
+
+def feasible_front(study: optuna.Study) -> list[FrozenTrial]:
+    """The feasible Pareto set, by trial number: what `study.best_trials` gives (complete
+    trials, feasible ones only, none dominated), read without copying every trial (Optuna's
+    copies each one, its per-run data included)."""
+    import numpy as np
+
+    trials = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+              if all(v <= 0 for v in t.constraints.values())]
+    if not trials:
+        return []
+    signs = [-1.0 if d == optuna.study.StudyDirection.MAXIMIZE else 1.0 for d in study.directions]
+    loss = np.array([[math.inf if v is None else s * v for v, s in zip(t.values, signs,
+                                                                     strict=True)]
+                     for t in trials])
+    dominated = np.zeros(len(trials), dtype=bool)
+    for start in range(0, len(trials), 256):  # 256 × n × objectives at a time
+        block = loss[start:start + 256, None, :]
+        beaten = np.all(loss <= block, axis=2) & np.any(loss < block, axis=2)
+        dominated[start:start + 256] = np.any(beaten, axis=1)
+    return sorted((t for t, out in zip(trials, dominated, strict=True) if not out),
+                  key=lambda t: t.number)
 
 
 def metric_names(study: optuna.Study) -> list[str]:
@@ -78,7 +102,7 @@ def summary(study: optuna.Study) -> dict[str, Any]:
     counts = {state.name.lower(): sum(t.state == state for t in trials) for state in TrialState}
     counts["feasible"] = sum(feasible(t) for t in trials)
     attrs = study.user_attrs
-    front = sorted(study.best_trials, key=lambda t: t.number)
+    front = feasible_front(study)
     pick = schema.pick_record(attrs)
     test = schema.latest_holdout(attrs, pick["trial"]) if pick else None
     return {

@@ -44,15 +44,17 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import optuna
-import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
 from tuning import _columns as columns
 from tuning._spec import ConfigError, StudySpec, parse_study
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 # ----------------------------------------------------------------------------- names
 
@@ -151,6 +153,8 @@ def trial_params(trial: FrozenTrial) -> Params:
 
 def runs_frame(trial: FrozenTrial) -> pd.DataFrame:
     """The per-(draw, environment) metrics a trial stored (packed, or as JSON lists before)."""
+    import pandas as pd  # here: reading a study's summary needs no pandas
+
     return pd.DataFrame(columns.unpack(_field(trial, ATTR_RUNS)))
 
 

@@ -7,17 +7,19 @@ import os
 import socket
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import optuna
-import sqlalchemy.exc
 from optuna.storages import JournalStorage, RetryHeartbeatStaleTrialCallback
 from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
 from tuning import _schema as schema
 from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
-from tuning._rdb import BulkRDBStorage
 from tuning._spec import ConfigError
+
+if TYPE_CHECKING:
+    from tuning._rdb import BulkRDBStorage
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
 """Embedded default: an Optuna journal file (no server; file-locked for several processes)."""
@@ -106,6 +108,10 @@ class FlockLock(BaseJournalFileLock):
 def _rdb(url: str) -> BulkRDBStorage:
     """RDBStorage with heartbeats; retries the first-time schema creation that races between
     hosts."""
+    import sqlalchemy.exc  # here: a journal needs neither SQLAlchemy nor the RDB layer
+
+    from tuning._rdb import BulkRDBStorage
+
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):
         try:
