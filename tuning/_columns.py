@@ -68,8 +68,13 @@ def unpack(value: dict[str, Any]) -> dict[str, list[Any]]:
     """The columns of a packed table, as Python lists; columns as JSON lists pass unchanged."""
     if not is_packed(value):
         return value
+    return decode(value, base64.b64decode(value["data"]))
+
+
+def decode(value: dict[str, Any], data: bytes) -> dict[str, list[Any]]:
+    """The columns of a packed table's header (`rows`, `columns`) and its compressed bytes."""
     rows = int(value["rows"])
-    raw = zlib.decompress(base64.b64decode(value["data"]))
+    raw = zlib.decompress(data)
     out: dict[str, list[Any]] = {}
     at = 0
     for entry in value["columns"]:

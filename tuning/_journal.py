@@ -20,6 +20,8 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.storages.journal._file import BaseJournalFileLock, get_lock_file
 from optuna.storages.journal._storage import JournalOperation
 
+from tuning import _schema as schema
+from tuning._runfile import RunFile
 from tuning._spec import ConfigError
 
 _TAIL_CHUNK = 1 << 16
@@ -42,8 +44,8 @@ class GuardedJournalBackend(JournalFileBackend):
     appends."""
 
     def __init__(self, file_path: str, lock_obj: BaseJournalFileLock, *, writable: bool = True,
-                 on_repair: Callable[[str], None] = warn) -> None:
-        self._writable, self._on_repair = writable, on_repair
+                 on_repair: Callable[[str], None] = warn, run_file: RunFile | None = None) -> None:
+        self._writable, self._on_repair, self._run_file = writable, on_repair, run_file
         super().__init__(file_path, lock_obj=lock_obj)
         if writable:
             with get_lock_file(self._lock):
@@ -55,6 +57,8 @@ class GuardedJournalBackend(JournalFileBackend):
                           f"(the file is read-only, so it is not cut off)")
 
     def append_logs(self, logs: list[dict[str, Any]]) -> None:
+        if self._run_file is not None:  # a trial's per-run bytes go first, to the run file
+            logs = [self._runs_moved(log) for log in logs]
         text = "".join(json.dumps(log, separators=(",", ":")) + "\n" for log in logs).encode()
         with get_lock_file(self._lock):
             end = self._repair_tail(parse_last=False)  # a crash mid-append leaves no newline
@@ -70,6 +74,18 @@ class GuardedJournalBackend(JournalFileBackend):
                                           f"space, then run the same command to continue)")
                 error.errno = exc.errno
                 raise error from None
+
+    def _runs_moved(self, log: dict[str, Any]) -> dict[str, Any]:
+        """`log` with the packed runs of a trial's result (in a new trial's `user_attrs`, or a
+        `user_attr` written to a claimed one) moved to the run file."""
+        assert self._run_file is not None
+        for key in ("user_attrs", "user_attr"):
+            attrs = log.get(key)
+            if isinstance(attrs, dict):
+                moved = schema.runs_moved(attrs, self._run_file.store)
+                if moved is not attrs:
+                    log = {**log, key: moved}
+        return log
 
     def _repair_tail(self, *, parse_last: bool = True) -> int:
         """Cut a torn last record (the lock is held: no append is in progress); the file's end."""

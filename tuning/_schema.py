@@ -27,7 +27,9 @@ Trial attrs:
       worker             the id of the process that evaluated it (`tuning._storage.worker_id`)
       agent_params       the full agent `Params` it ran
       runs               its per-(draw, environment) metrics, as columns packed by
-                         `tuning._columns` (gw-tune 0.2 stored them as JSON lists; still read)
+                         `tuning._columns`; in a journal, the header here and the bytes in the
+                         journal's run file (`tuning._runfile`). gw-tune 0.2 stored them as
+                         JSON lists; still read
       aggregates         the metric means, `deaths` and `death_rate` over those runs
       wall_time          seconds spent in the evaluation
     (gw-tune before 0.2 stored those five as attrs of their own; they are still read.)
@@ -44,6 +46,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import optuna
@@ -51,6 +54,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
 from tuning import _columns as columns
+from tuning import _runfile as runfile
 from tuning._spec import ConfigError, StudySpec, parse_study
 
 if TYPE_CHECKING:
@@ -106,6 +110,20 @@ def pack_runs(runs: dict[str, list[Any]]) -> dict[str, Any]:
     return columns.pack(runs)
 
 
+def runs_moved(attrs: dict[str, Any],
+               store: Callable[[dict[str, Any]], dict[str, Any]]) -> dict[str, Any]:
+    """A trial's user attrs as a journal record holds them, with the packed runs of its result
+    handed to `store` (the journal's run file), which returns what the attr keeps instead:
+    `attrs` itself when there is nothing to move."""
+    result = attrs.get(ATTR_RESULT)
+    if not isinstance(result, dict):
+        return attrs
+    runs = result.get(ATTR_RUNS)
+    if not (isinstance(runs, dict) and columns.is_packed(runs) and "data" in runs):
+        return attrs
+    return {**attrs, ATTR_RESULT: {**result, ATTR_RUNS: store(runs)}}
+
+
 def _field(trial: FrozenTrial, key: str) -> Any:
     """One part of a trial's result: inside its `result` attr, or (stored by gw-tune before
     0.2, and `worker` on a claimed trial still running) an attr of its own."""
@@ -152,10 +170,11 @@ def trial_params(trial: FrozenTrial) -> Params:
 
 
 def runs_frame(trial: FrozenTrial) -> pd.DataFrame:
-    """The per-(draw, environment) metrics a trial stored (packed, or as JSON lists before)."""
+    """The per-(draw, environment) metrics a trial stored: packed in its attr or in its
+    journal's run file, or (before) as JSON lists."""
     import pandas as pd  # here: reading a study's summary needs no pandas
 
-    return pd.DataFrame(columns.unpack(_field(trial, ATTR_RUNS)))
+    return pd.DataFrame(runfile.unpack(_field(trial, ATTR_RUNS)))
 
 
 def aggregates(trial: FrozenTrial) -> dict[str, float]:

@@ -16,6 +16,8 @@ from optuna.trial import TrialState
 
 from tuning import _schema as schema
 from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
+from tuning._runfile import RunFile
+from tuning._runfile import path_for as runs_path
 from tuning._spec import ConfigError
 
 if TYPE_CHECKING:
@@ -76,7 +78,8 @@ def _journal(file: Path) -> JournalStorage:
     if writable:
         file.parent.mkdir(parents=True, exist_ok=True)
     try:
-        backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable)
+        backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable,
+                                        run_file=RunFile(runs_path(file)))
         return JournalStorage(backend)
     except (ValueError, UnicodeDecodeError):  # Optuna's replay met a damaged record
         raise JournalDamaged(locate_damage(file)) from None

@@ -144,3 +144,68 @@ def test_a_trial_stored_before_0_2_reads_from_its_separate_attrs():
     study.tell(trial, [4.875, 1.0])
     [frozen] = study.get_trials()
     pd.testing.assert_frame_equal(runs_frame(frozen), pd.DataFrame(runs))
+
+
+# ----------------------------------------------------------------------------- a journal's run file
+
+@pytest.fixture
+def journal_study(write_study, tmp_path):
+    """A tiny study run on a journal: (its spec, the journal's path)."""
+    from tuning import load_study, run_study
+
+    spec = load_study(str(write_study()))
+    journal = tmp_path / "s.journal"
+    run_study(spec, storage_url=str(journal), trials=4, workers=1)
+    return spec, journal
+
+
+def test_a_journal_keeps_the_runs_in_its_run_file(journal_study):
+    from agent import run_suite
+    from tuning._runfile import MAGIC, in_file
+
+    spec, journal = journal_study
+    records = _raw_records(journal)
+    results = [r.get("user_attrs", r.get("user_attr", {})).get("result") for r in records]
+    stored = [r["runs"] for r in results if r and "runs" in r]
+    assert len(stored) >= 4 and all(in_file(runs) and "data" not in runs for runs in stored)
+    assert max(len(json.dumps(r)) for r in records) < 4000  # no per-run bytes in the journal
+    assert (journal.parent / "s.journal.runs").read_bytes().startswith(MAGIC)
+    study = load(open_storage(str(journal), create=False), spec.name)
+    for trial in study.get_trials(states=(TrialState.COMPLETE,)):  # baselines (claimed) too
+        assert in_file(trial.user_attrs[ATTR_RESULT][ATTR_RUNS])
+        direct = run_suite(spec.params_from(trial.params), iterations=spec.suite.iterations,
+                           draws=spec.suite.draws, seed=spec.suite.seed, envs=spec.suite.envs)
+        pd.testing.assert_frame_equal(runs_frame(trial).drop(columns="MTI"),
+                                      direct.drop(columns="MTI"))
+
+
+def test_bytes_a_crash_left_in_the_run_file_are_skipped(journal_study):
+    from tuning import run_study
+
+    spec, journal = journal_study
+    runs = journal.parent / "s.journal.runs"
+    with open(runs, "ab") as f:
+        f.write(b"\x00torn")  # a write a kill cut short: no journal record points at it
+    run_study(spec, storage_url=str(journal), trials=6, workers=1)
+    study = load(open_storage(str(journal), create=False), spec.name)
+    frames = [runs_frame(t) for t in study.get_trials(states=(TrialState.COMPLETE,))]
+    assert len(frames) == 6 and all(len(f) == spec.runs_per_trial for f in frames)
+
+
+def test_a_missing_or_damaged_run_file_is_named(journal_study, tmp_path, monkeypatch):
+    from tuning import _runfile
+
+    spec, journal = journal_study
+    study = load(open_storage(str(journal), create=False), spec.name)
+    trial = study.get_trials(states=(TrialState.COMPLETE,))[-1]
+    runs = journal.parent / "s.journal.runs"
+    data = bytearray(runs.read_bytes())
+    data[-3] ^= 0xFF
+    runs.write_bytes(bytes(data))
+    with pytest.raises(_runfile.RunFileError, match="damaged"):
+        runs_frame(trial)
+    monkeypatch.setattr(_runfile, "_OPEN", {})  # a process that opened only a copy of the journal
+    shutil.copy(journal, tmp_path / "copy.journal")
+    copied = load(open_storage(str(tmp_path / "copy.journal"), create=False), spec.name)
+    with pytest.raises(_runfile.RunFileError, match="copy a journal together with its .runs"):
+        runs_frame(copied.get_trials(states=(TrialState.COMPLETE,))[-1])
