@@ -53,9 +53,23 @@ class RunFile:
         self.id = header[len(MAGIC):].hex()
         _OPEN[self.id] = self.path
 
+    def ensure(self) -> None:
+        """Create the file if it does not exist yet (its id then known to processes forked
+        after)."""
+        if self.id is None:
+            self._append(b"")
+
     def store(self, packed: dict[str, Any]) -> dict[str, Any]:
-        """Append a packed table's bytes; the header that points at them (for the journal)."""
+        """Append a packed table's bytes (synced); the header that points at them, which the
+        journal keeps. Safe from several processes at once."""
         raw = base64.b64decode(packed["data"])
+        end = self._append(raw)
+        header = {k: v for k, v in packed.items() if k != "data"}
+        return {**header, "file": self.id, "at": end, "size": len(raw),
+                "crc": zlib.crc32(raw)}
+
+    def _append(self, raw: bytes) -> int:
+        """Append `raw` under the file's lock, creating it first if need be; where it starts."""
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX)  # released by the kernel if this process dies
@@ -67,8 +81,9 @@ class RunFile:
                     end = _HEADER
                 if self.id is None:
                     self._register(os.pread(fd, _HEADER, 0))
-                os.write(fd, raw)
-                os.fdatasync(fd)
+                if raw:
+                    os.write(fd, raw)
+                    os.fdatasync(fd)
             except OSError as exc:
                 os.ftruncate(fd, end)  # no partial table stays behind
                 from tuning._journal import JournalWriteError
@@ -80,9 +95,7 @@ class RunFile:
                 raise error from None
         finally:
             os.close(fd)  # and the lock with it
-        header = {k: v for k, v in packed.items() if k != "data"}
-        return {**header, "file": self.id, "at": end, "size": len(raw),
-                "crc": zlib.crc32(raw)}
+        return end
 
 
 def in_file(value: Any) -> bool:

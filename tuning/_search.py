@@ -43,7 +43,7 @@ from tuning._objective import aim_values, constraint_value, evaluate, suggest
 from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
 from tuning._spec import StudySpec
-from tuning._storage import MAX_RETRIES, worker_id
+from tuning._storage import MAX_RETRIES, run_file, worker_id
 
 SYNC_INTERVAL = 1.0
 """Seconds between reads of the storage for other processes' trials (and enqueued ones)."""
@@ -65,8 +65,15 @@ class Outcome:
     error: str | None = None
 
 
-def evaluate_params(spec: StudySpec, values: dict[str, Any]) -> Outcome:
-    """The study's suite for one point of its search space (never raises: errors are outcomes)."""
+Store = Callable[[dict[str, Any]], dict[str, Any]]
+"""Where an evaluator puts a trial's packed runs itself (a journal's run file): what the trial's
+attr keeps instead."""
+
+
+def evaluate_params(spec: StudySpec, values: dict[str, Any], store: Store | None = None) -> Outcome:
+    """The study's suite for one point of its search space (never raises: errors are outcomes);
+    with `store`, its runs' bytes are stored there (off the search loop: the sampler's process
+    neither writes nor syncs them)."""
     start = time.perf_counter()
     try:
         params = spec.params_from(values)
@@ -76,6 +83,8 @@ def evaluate_params(spec: StudySpec, values: dict[str, Any]) -> Outcome:
             raise ValueError(f"objective {', '.join(bad)} is not finite: "
                              f"{[agg[o.metric] for o in spec.objectives]}")
         columns = schema.pack_runs({str(k): v for k, v in runs.to_dict(orient="list").items()})
+        if store is not None:
+            columns = store(columns)
         return Outcome(columns, agg, time.perf_counter() - start, worker_id())
     except Exception as exc:  # noqa: BLE001 — the trial fails with its reason, the search goes on
         return Outcome(None, None, time.perf_counter() - start, worker_id(),
@@ -96,7 +105,7 @@ class Evaluators:
     """K forked processes running `evaluate_params`; they share the parent's built environments
     and compiled kernel copy-on-write, ignore Ctrl-C (the parent decides) and die with it."""
 
-    def __init__(self, spec: StudySpec, count: int) -> None:
+    def __init__(self, spec: StudySpec, count: int, store: Store | None = None) -> None:
         ctx = multiprocessing.get_context("fork")
         self.procs: list[Any] = []
         self.conns: list[Connection] = []
@@ -104,7 +113,7 @@ class Evaluators:
         self.done: dict[int, Outcome] = {}
         for i in range(count):
             mine, theirs = ctx.Pipe()
-            proc = ctx.Process(target=_evaluator_main, args=(spec, theirs, os.getpid()),
+            proc = ctx.Process(target=_evaluator_main, args=(spec, theirs, os.getpid(), store),
                                name=f"gw-tune-evaluator-{i}", daemon=True)
             with signals_held():
                 proc.start()
@@ -152,7 +161,8 @@ class Evaluators:
                 proc.join()
 
 
-def _evaluator_main(spec: StudySpec, conn: Connection, parent: int) -> None:
+def _evaluator_main(spec: StudySpec, conn: Connection, parent: int,
+                    store: Store | None = None) -> None:
     for sig in STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     die_with_parent(parent)
@@ -165,14 +175,14 @@ def _evaluator_main(spec: StudySpec, conn: Connection, parent: int) -> None:
         if message is None:
             return
         job, values = message
-        conn.send((job, evaluate_params(spec, values)))
+        conn.send((job, evaluate_params(spec, values, store)))
 
 
 class _InProcess:
     """The one-worker case: evaluate in this process, when the result is asked for."""
 
-    def __init__(self, spec: StudySpec) -> None:
-        self.spec = spec
+    def __init__(self, spec: StudySpec, store: Store | None = None) -> None:
+        self.spec, self.store = spec, store
         self.jobs: dict[int, dict[str, Any]] = {}
 
     def ids(self) -> list[str]:
@@ -182,7 +192,7 @@ class _InProcess:
         self.jobs[job] = values
 
     def result(self, job: int) -> Outcome:
-        return evaluate_params(self.spec, self.jobs.pop(job))
+        return evaluate_params(self.spec, self.jobs.pop(job), self.store)
 
     def close(self) -> None:
         self.jobs.clear()
@@ -457,7 +467,10 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
           progress: Callable[[], None]) -> None:
     spec, study = state.spec, state.study
     depth = 1 if workers == 1 else 2 * workers
-    with _evaluators(spec, workers) as pool:
+    runs = run_file(state.storage)
+    if runs is not None:
+        runs.ensure()  # its id known before the evaluators fork
+    with _evaluators(spec, workers, runs.store if runs is not None else None) as pool:
         on_evaluators(pool.ids())
         streak, job = 0, 0
         beat = time.monotonic()
@@ -513,5 +526,7 @@ def _clock() -> tuple[float, float]:
     return time.perf_counter(), time.process_time()
 
 
-def _evaluators(spec: StudySpec, workers: int) -> contextlib.closing[Evaluators | _InProcess]:
-    return contextlib.closing(_InProcess(spec) if workers == 1 else Evaluators(spec, workers))
+def _evaluators(spec: StudySpec, workers: int,
+                store: Store | None) -> contextlib.closing[Evaluators | _InProcess]:
+    return contextlib.closing(_InProcess(spec, store) if workers == 1
+                              else Evaluators(spec, workers, store))

@@ -6,11 +6,12 @@ import fcntl
 import os
 import socket
 import time
+import weakref
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import optuna
-from optuna.storages import JournalStorage, RetryHeartbeatStaleTrialCallback
+from optuna.storages import BaseStorage, JournalStorage, RetryHeartbeatStaleTrialCallback
 from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
@@ -70,6 +71,15 @@ def check_storage_file(file: Path, *, journal: bool) -> None:
         raise ConfigError(f"--storage {str(file)!r}: this file is not an SQLite database")
 
 
+_RUN_FILES: weakref.WeakKeyDictionary[BaseStorage, RunFile] = weakref.WeakKeyDictionary()
+
+
+def run_file(storage: BaseStorage) -> RunFile | None:
+    """The run file of a journal `open_storage` opened (None for any other storage): where its
+    trials' per-run bytes go (the evaluators write them there themselves)."""
+    return _RUN_FILES.get(storage)
+
+
 def _journal(file: Path) -> JournalStorage:
     """The guarded journal: a torn tail is cut (one warning line), a record damaged mid-file
     refused."""
@@ -78,9 +88,12 @@ def _journal(file: Path) -> JournalStorage:
     if writable:
         file.parent.mkdir(parents=True, exist_ok=True)
     try:
+        runs = RunFile(runs_path(file))
         backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable,
-                                        run_file=RunFile(runs_path(file)))
-        return JournalStorage(backend)
+                                        run_file=runs)
+        storage = JournalStorage(backend)
+        _RUN_FILES[storage] = runs
+        return storage
     except (ValueError, UnicodeDecodeError):  # Optuna's replay met a damaged record
         raise JournalDamaged(locate_damage(file)) from None
 

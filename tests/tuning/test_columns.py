@@ -148,14 +148,15 @@ def test_a_trial_stored_before_0_2_reads_from_its_separate_attrs():
 
 # ----------------------------------------------------------------------------- a journal's run file
 
-@pytest.fixture
-def journal_study(write_study, tmp_path):
-    """A tiny study run on a journal: (its spec, the journal's path)."""
+@pytest.fixture(params=[1, 2], ids=["in-process", "evaluators"])
+def journal_study(write_study, tmp_path, request):
+    """A tiny study run on a journal, by this process or by two forked evaluators (which write
+    the run file themselves): (its spec, the journal's path)."""
     from tuning import load_study, run_study
 
     spec = load_study(str(write_study()))
     journal = tmp_path / "s.journal"
-    run_study(spec, storage_url=str(journal), trials=4, workers=1)
+    run_study(spec, storage_url=str(journal), trials=4, workers=request.param)
     return spec, journal
 
 
