@@ -77,14 +77,18 @@ def main() -> None:
             for key, (words, expect) in commands.items():
                 times[key].append(timed(words, tmp, expect))
         size_mb = journal.stat().st_size / 1e6
+        runs = journal.with_name(journal.name + ".runs")  # the trials' per-run bytes, beside it
+        runs_mb = runs.stat().st_size / 1e6 if runs.exists() else 0.0
     figures = {key: {"min_s": min(t), "median_s": statistics.median(t), "max_s": max(t)}
                for key, t in times.items()}
     result = {"repeat": args.repeat, "trials": args.trials, "journal_mb": size_mb,
+              "run_file_mb": runs_mb,
               "figures": figures, "targets": TARGETS, "cpus": os.cpu_count()}
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"journal: {args.trials} trials, {size_mb:.0f} MB; {args.repeat} runs each")
+    print(f"journal: {args.trials} trials, {size_mb:.1f} MB (its run file {runs_mb:.1f} MB); "
+          f"{args.repeat} runs each")
     for key, row in figures.items():
         ok = "ok" if row["median_s"] <= TARGETS[key] else "MISSED"
         print(f"{key:>13}: min {row['min_s']:.3f}  median {row['median_s']:.3f}  "

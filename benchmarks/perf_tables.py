@@ -259,8 +259,10 @@ def cli_latency(runs: list[dict]) -> str:
     for key, label in labels.items():
         walls = [dig(r, "figures", key, q) for r in runs for q in ("min_s", "median_s", "max_s")]
         rows.append([label, spread(walls, unit=" s"), f"≤ {runs[0]['targets'][key]} s"])
-    mb = runs[0].get("journal_mb")
-    size = f", {mb:.0f} MB" if mb else ""
+    mb, runs_mb = runs[0].get("journal_mb"), runs[0].get("run_file_mb")
+    size = f", {mb:.1f} MB" if mb else ""
+    if runs_mb:
+        size += f" (its run file of per-run metrics, read by neither, {runs_mb:.1f} MB)"
     return (f"`studies` and `show` read a journal of {runs[0]['trials']:,} complete trials{size}."
             "\n\n" + table(["command", "wall (min / median / max)", "target"], rows))
 

@@ -79,8 +79,7 @@ class RunFile:
                     os.ftruncate(fd, 0)
                     os.write(fd, MAGIC + uuid.uuid4().bytes)
                     end = _HEADER
-                if self.id is None:
-                    self._register(os.pread(fd, _HEADER, 0))
+                self._register(os.pread(fd, _HEADER, 0))  # a file made again has a new id
                 if raw:
                     os.write(fd, raw)
                     os.fdatasync(fd)

@@ -198,7 +198,9 @@ def test_a_missing_or_damaged_run_file_is_named(journal_study, tmp_path, monkeyp
 
     spec, journal = journal_study
     study = load(open_storage(str(journal), create=False), spec.name)
-    trial = study.get_trials(states=(TrialState.COMPLETE,))[-1]
+    # the trial whose bytes the file ends with (two evaluators append in either order)
+    trial = max(study.get_trials(states=(TrialState.COMPLETE,)),
+                key=lambda t: t.user_attrs[ATTR_RESULT][ATTR_RUNS]["at"])
     runs = journal.parent / "s.journal.runs"
     data = bytearray(runs.read_bytes())
     data[-3] ^= 0xFF
