@@ -28,6 +28,8 @@ MAGIC = b"gw-tune runs 1\n"
 _HEADER = len(MAGIC) + 16
 _OPEN: dict[str, Path] = {}
 """The run files opened in this process, by id (a forked process inherits them)."""
+_KNOWN: set[Path] = set()
+"""Every run file path a journal opened here has (some made since by other processes)."""
 
 
 class RunFileError(LookupError):
@@ -44,8 +46,9 @@ class RunFile:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.id: str | None = None
+        _KNOWN.add(path)
         if path.is_file() and path.stat().st_size >= _HEADER:
-            self._register(path.read_bytes()[:_HEADER])
+            self._register(_read_header(path))
 
     def _register(self, header: bytes) -> None:
         if not header.startswith(MAGIC):
@@ -97,6 +100,25 @@ class RunFile:
         return end
 
 
+def _read_header(path: Path) -> bytes:
+    with open(path, "rb") as f:
+        return f.read(_HEADER)
+
+
+def _find(file_id: str) -> Path | None:
+    """The run file of id `file_id`: one opened here, or one another process made since beside a
+    journal opened here (a study run by a pool of processes)."""
+    if file_id not in _OPEN:
+        for path in _KNOWN - set(_OPEN.values()):
+            try:
+                header = _read_header(path)
+            except OSError:
+                continue
+            if header.startswith(MAGIC) and len(header) == _HEADER:
+                _OPEN[header[len(MAGIC):].hex()] = path
+    return _OPEN.get(file_id)
+
+
 def in_file(value: Any) -> bool:
     return columns.is_packed(value) and "data" not in value and "file" in value
 
@@ -105,7 +127,7 @@ def unpack(value: Any) -> Any:
     """The columns of a stored table: packed in the attr, in a run file, or JSON lists."""
     if not in_file(value):
         return columns.unpack(value)
-    path = _OPEN.get(value["file"])
+    path = _find(value["file"])
     if path is None:
         raise RunFileError(f"this trial's per-run data is in the run file `<journal>.runs` "
                            f"(id {value['file']}) that was beside its journal, and no journal "

@@ -208,7 +208,22 @@ def test_a_missing_or_damaged_run_file_is_named(journal_study, tmp_path, monkeyp
     with pytest.raises(_runfile.RunFileError, match="damaged"):
         runs_frame(trial)
     monkeypatch.setattr(_runfile, "_OPEN", {})  # a process that opened only a copy of the journal
+    monkeypatch.setattr(_runfile, "_KNOWN", set())
     shutil.copy(journal, tmp_path / "copy.journal")
     copied = load(open_storage(str(tmp_path / "copy.journal"), create=False), spec.name)
     with pytest.raises(_runfile.RunFileError, match="copy a journal together with its .runs"):
         runs_frame(copied.get_trials(states=(TrialState.COMPLETE,))[-1])
+
+
+def test_a_run_file_another_process_made_is_found(journal_study, monkeypatch):
+    """The tuner benchmark opens its journal, then a pool of processes runs the studies (and
+    makes the run file), then it reads their trials."""
+    from tuning import _runfile
+
+    spec, journal = journal_study
+    monkeypatch.setattr(_runfile, "_OPEN", {})
+    monkeypatch.setattr(_runfile, "_KNOWN", {journal.parent / "s.journal.runs"})
+    study = load(open_storage(str(journal), create=False), spec.name)
+    monkeypatch.setattr(_runfile, "_OPEN", {})  # as if the file was made after the journal opened
+    frames = [runs_frame(t) for t in study.get_trials(states=(TrialState.COMPLETE,))]
+    assert all(len(f) == spec.runs_per_trial for f in frames)
