@@ -6,20 +6,26 @@ import errno
 import fcntl
 import os
 import socket
+import sys
 import time
+import weakref
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import optuna
-import sqlalchemy.exc
-from optuna.storages import JournalStorage, RetryHeartbeatStaleTrialCallback
+from optuna.storages import BaseStorage, JournalStorage, RetryHeartbeatStaleTrialCallback
 from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
 from tuning import _schema as schema
 from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
-from tuning._rdb import BulkRDBStorage
+from tuning._runfile import RunFile
+from tuning._runfile import path_for as runs_path
 from tuning._secrets import hide_password, hide_passwords
 from tuning._spec import ConfigError
+
+if TYPE_CHECKING:
+    from tuning._rdb import BulkRDBStorage
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
 """Embedded default: an Optuna journal file (no server; file-locked for several processes)."""
@@ -68,6 +74,15 @@ def check_storage_file(file: Path, *, journal: bool) -> None:
         raise ConfigError(f"--storage {str(file)!r}: this file is not an SQLite database")
 
 
+_RUN_FILES: weakref.WeakKeyDictionary[BaseStorage, RunFile] = weakref.WeakKeyDictionary()
+
+
+def run_file(storage: BaseStorage) -> RunFile | None:
+    """The run file of a journal `open_storage` opened (None for any other storage): where its
+    trials' per-run bytes go (the evaluators write them there themselves)."""
+    return _RUN_FILES.get(storage)
+
+
 def _journal(file: Path) -> JournalStorage:
     """The guarded journal: a torn tail is cut (one warning line), a record damaged mid-file
     refused."""
@@ -76,8 +91,12 @@ def _journal(file: Path) -> JournalStorage:
     writable = os.access(file, os.W_OK) and os.access(file.parent, os.W_OK) if file.exists() \
         else True
     try:
-        backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable)
-        return JournalStorage(backend)
+        runs = RunFile(runs_path(file))
+        backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable,
+                                        run_file=runs)
+        storage = JournalStorage(backend)
+        _RUN_FILES[storage] = runs
+        return storage
     except (ValueError, UnicodeDecodeError):  # Optuna's replay met a damaged record
         raise JournalDamaged(locate_damage(file)) from None
 
@@ -123,6 +142,10 @@ class FlockLock(BaseJournalFileLock):
 def _rdb(url: str) -> BulkRDBStorage:
     """RDBStorage with heartbeats; retries the first-time schema creation that races between
     hosts."""
+    import sqlalchemy.exc  # here: a journal needs neither SQLAlchemy nor the RDB layer
+
+    from tuning._rdb import BulkRDBStorage
+
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):
         try:
@@ -150,7 +173,12 @@ def connection_lost(exc: BaseException) -> str | None:
     """The driver's reason when `exc`, or what it arose from, is a database connection that broke
     or could not be made again (the server stopped, went away, refuses): Optuna reports it as
     `StorageInternalError` ("invalid data in the commit"), gw-tune's own reads as SQLAlchemy's
-    error. None for anything else."""
+    error. None for anything else (and at once when SQLAlchemy was never loaded: no RDB)."""
+    sqlalchemy = sys.modules.get("sqlalchemy")
+    if sqlalchemy is None:
+        return None
+    import sqlalchemy.exc  # loaded with sqlalchemy; named for the checks below
+
     seen: set[int] = set()
     current: BaseException | None = exc
     while current is not None and id(current) not in seen:
