@@ -179,6 +179,20 @@ def test_track_twice_adds_nothing(logged, mlflow_server):
     assert [len(x) for x in after[1:]] == [len(x) for x in before[1:]] == [1, 6]
 
 
+def test_report_attaches_its_folder_to_the_study_run(logged, mlflow_server, tmp_path):
+    name, journal, _ = logged
+    out = tmp_path / "report"
+    code, stdout, err = run_cli("report", "--study", name, "--storage", journal, "--out", out,
+                                "--track", mlflow_server.uri)
+    assert code == 0, err
+    _, (parent,), _ = runs_of(mlflow_server.uri, name)
+    assert "report attached to the study's MLflow run " in err and parent.info.run_id in err
+    attached = {a.path for a in client(mlflow_server.uri).list_artifacts(parent.info.run_id,
+                                                                         "report")}
+    assert {"report/index.html", "report/summary.csv"} <= attached
+    assert len(attached) == len(list(out.iterdir()))
+
+
 def test_no_password_is_printed_or_stored(logged, mlflow_server):
     name, journal, output = logged
     assert "gw:***@127.0.0.1" in output and SECRET not in output
