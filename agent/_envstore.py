@@ -108,10 +108,13 @@ def evict(directory: Path, limit: int) -> int:
     return freed
 
 
-def touch(path: Path) -> None:
-    """Mark a file as used now (eviction deletes the least recently used first)."""
+def touch(path: Path | str) -> None:
+    """Mark a file as used now (eviction deletes the least recently used first), to the
+    nanosecond: the kernel's own file times tick only every few milliseconds, too coarse to order
+    a batch loaded just after another was built."""
+    now = time.time_ns()
     try:
-        os.utime(path)
+        os.utime(path, ns=(now, now))
     except OSError:
         pass  # a read-only cache: eviction cannot delete there either
 
@@ -183,6 +186,7 @@ def save(env: Environment, directory: Path) -> int:
             out.write(_header_bytes(header))
             for array in arrays:
                 out.write(array.data.cast("B"))
+        touch(tmp)
         os.replace(tmp, path_for(directory, env.name, env.seed, env.draw))
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
