@@ -103,9 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--benchmark", metavar="FILE.yaml",
                    help="run (or resume) a tuner benchmark instead, e.g. studies/benchmark.yaml")
     options.add_storage(p, many=True)
-    p.add_argument("--draws", type=int, default=20, metavar="D",
-                   help="held-out draws of each study's suite (default: 20; a benchmark sets "
-                        "its own)")
+    p.add_argument("--draws", type=int, default=200, metavar="D",  # reports.DEFAULT_DRAWS
+                   help="held-out draws of each study's suite (default: 200; a test the study "
+                        "holds is read back; a benchmark sets its own)")
     p.add_argument("--out", metavar="DIR",
                    help="output directory (default: runs/compare, or runs/BENCHMARK)")
     options.add_format(p, csv=True, instead_of="the comparison table")

@@ -2,7 +2,8 @@
 
 Every study is judged by the same rule: its chosen trial is the confirmation race's pick (the
 study file's selection rule when no race has run, and the table says so), tested on the same
-kind of held-out draws against paper-final (`reports._validate.validate`). This module computes
+kind of held-out draws against paper-final (`reports._validate.held_out_test`: a test the
+study already holds on those draws is read back, a new one is stored). This module computes
 the tables; `_plots` draws them and `write_comparison` writes the directory.
 """
 
@@ -22,7 +23,7 @@ from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
 from reports._selection import choose
-from reports._validate import DEFAULT_DRAWS, Validation, check_validation, validate
+from reports._validate import DEFAULT_DRAWS, Validation, check_validation, held_out_test
 from tuning import StudySpec, feasible, metric_names, stored_pick, trial_params
 
 DPI = 110
@@ -66,7 +67,7 @@ def compare(entries: Sequence[Entry], *, draws: int = DEFAULT_DRAWS,
     for entry in entries:
         chosen = choose(entry.study, entry.spec.selection)
         log(f"{entry.label}: trial {chosen.number} on {draws} held-out draws")
-        check = validate(entry.spec, trial_params(chosen), draws=draws)
+        check = held_out_test(entry.study, entry.spec, chosen.number, draws=draws, log=log)
         rows.append(study_row(entry, chosen, check))
         differences[entry.label] = check.differences
         sentences[entry.label] = check.sentence

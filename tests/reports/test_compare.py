@@ -23,6 +23,7 @@ from tests.reports.test_browser import (  # noqa: F401 — fixtures
 )
 from tests.tuning.conftest import PG_URL, TINY, _connect
 from tuning import load, open_storage, stored_pick, stored_spec, trial_params
+from tuning._schema import stored_holdout
 
 SUITE = {**TINY["suite"], "envs": ["ES20M5", "ES20M20", "ES100M5"]}
 RACE = {"candidates": 3, "block": 2, "blocks": 2, "reference": "paper-final"}
@@ -85,6 +86,19 @@ def test_compare_across_a_journal_and_postgresql(two, cli):
             assert row[f"{metric} 95% low"] == pytest.approx(low, abs=1e-12)
         deaths = check.death_rates.set_index("set").loc["chosen"]
         assert row["held-out deaths"] == deaths["deaths"] and row["runs"] == 4 * 3
+
+
+def test_compare_stores_each_held_out_test_and_reads_it_back(two, cli):
+    rc, first, err = cli(*args_for(two), "--format", "json", "--draws", 5)
+    assert rc == 0, err
+    for name, url in ((two["oat"], two["journal"]), (two["tpe"], PG_URL)):
+        study = load(open_storage(url, create=False), name)
+        pick = stored_pick(study)
+        assert stored_holdout(study, pick.trial, stored_spec(study).suite.seed, 5) is not None
+    rc, second, err = cli(*args_for(two), "--format", "json", "--draws", 5)
+    assert rc == 0, err
+    assert err.count("stored in the study, read back") == 2
+    assert json.loads(second) == json.loads(first)
 
 
 def test_compare_writes_csv_png_and_a_page_that_renders(two, cli, browser):  # noqa: F811
