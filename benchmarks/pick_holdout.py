@@ -22,9 +22,10 @@ from pathlib import Path
 
 import optuna
 
-from reports import choose, validate
+from reports import validate
 from tuning import (
     StudySpec,
+    choose,
     load_study,
     parse_study,
     resolve_workers,

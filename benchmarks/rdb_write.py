@@ -2,14 +2,13 @@
 
     python benchmarks/rdb_write.py --pg URL [--writes 250] [--json]
 
-A complete trial of the final study (with `iterations: 2`, its 180 per-run metric rows as
-stored: ~27 KB of JSON) is written `--writes` times by each of `tuning._rdb.BulkRDBStorage`'s two
+A complete trial of the final study (with `iterations: 2`, its 180 per-run metric rows as stored:
+~27 KB of JSON) is written `--writes` times by each of `tuning.storages._rdb.BulkRDBStorage`'s two
 writers in turn — `_insert` (PostgreSQL: the study's lock, then one statement) and `_insert_orm`
-(the eight-statement ORM write other databases use) — into a throw-away study (deleted
-afterwards), by one process. Printed per writer: the median wall and CPU time of a write and
-how long it held the study's row lock (from the lock's return to the commit's), with the 10th
-and 90th percentiles, over all but the first 20 writes of each.
-"""
+(the eight-statement ORM write other databases use) — into a throw-away study (deleted afterwards),
+by one process. Printed per writer: the median wall and CPU time of a write and how long it held
+the study's row lock (from the lock's return to the commit's), with the 10th and 90th percentiles,
+over all but the first 20 writes of each. """
 
 from __future__ import annotations
 
@@ -46,7 +45,7 @@ def a_trial() -> FrozenTrial:
 
 def measure(url: str, writes: int) -> dict[str, dict[str, float]]:
     template = a_trial()
-    storage: Any = open_storage(url)  # gw-tune's RDB storage (tuning._rdb.BulkRDBStorage)
+    storage: Any = open_storage(url)  # gw-tune's RDB storage (tuning.storages._rdb.BulkRDBStorage)
     study = storage.create_new_study([StudyDirection.MAXIMIZE, StudyDirection.MINIMIZE],
                                      f"rdb-write-{uuid.uuid4().hex[:8]}")
     locked: list[float] = []

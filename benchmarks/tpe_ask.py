@@ -3,11 +3,11 @@
     python benchmarks/tpe_ask.py [--trials 1000] [--at 100 200 500 1000] [--calls 80] [--json]
 
 Runs the final study with `iterations: 2` (a near-free objective) to --trials on a throw-away
-journal, then for each --at size n copies its first n trials into two in-memory studies, one
-with Optuna's `TPESampler` and one with the study's sampler (`tuning.build_sampler`: the
-subclass in `tuning/_tpe.py`; both multivariate, seed 0), checks that they sample the same
-parameters, and times `sample_relative` on each, the calls interleaved so that both see the same
-phases of a noisy machine. Prints min / median ms (with --json: as JSON, by trials).
+journal, then for each --at size n copies its first n trials into two in-memory studies, one with
+Optuna's `TPESampler` and one with the study's sampler (`tuning.build_sampler`: the subclass in
+`tuning/samplers/_tpe.py`; both multivariate, seed 0), checks that they sample the same parameters,
+and times `sample_relative` on each, the calls interleaved so that both see the same phases of a
+noisy machine. Prints min / median ms (with --json: as JSON, by trials).
 """
 
 from __future__ import annotations

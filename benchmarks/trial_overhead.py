@@ -6,7 +6,7 @@ The final study with `iterations: 2` (a near-free objective: 180 runs of 2 steps
 --trials in one process on a fresh journal file and, with --pg, on a fresh PostgreSQL study
 (deleted afterwards). Overhead is what the search loop measures for each trial it stores: its
 time outside the evaluation — the sampler's ask, reading other processes' trials, the one write
-of the finished trial, progress (`tuning._search.Search.overheads`) — and its two parts, the
+of the finished trial, progress (`tuning.search._search.Search.overheads`) — and its two parts, the
 sampler's ask and the rest (the storage). Printed as means over trials 1–100, over trials
 51–150 (around trial 100: the first hundred include the start-up trials TPE samples at random,
 at no cost) and over the last 100, and the last one's ratio to each.

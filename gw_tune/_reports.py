@@ -13,7 +13,7 @@ from gw_tune._base import command, emit, log, read_storage, records, usage_error
 
 def _stored(args: argparse.Namespace) -> tuple[Any, Any, Any]:
     """(study, its stored spec, the chosen trial) for report, validate, export and ablate."""
-    from reports import choice_text, choose
+    from tuning import choice_text, choose
 
     study, spec = _stored_study(args, args.study, args.storage)
     chosen = choose(study, spec.selection, args.trial)

@@ -2,7 +2,7 @@
 
 Compute first (`_data`, `_curves`, `_validate`, `_hypervolume`, `_ablation`, `_compare`,
 `_benchmark`), then draw (`_plots`, `_html`, `_ablation_page`); `_report` writes the directory,
-`_export` the parameter file, `_selection` chooses the trial.
+`_export` the parameter file. Choosing the trial is tuning's (`tuning.choose`).
 """
 
 from reports._ablation import Ablation, ablate, check_variants
@@ -16,14 +16,12 @@ from reports._compare import labels as comparison_labels
 from reports._export import RefusedOutput, export_document, write_export
 from reports._paper import published_table
 from reports._report import Report, write_report
-from reports._selection import NoFeasibleTrial, choice_text, choose
 from reports._tables import PAPER_COLUMNS, paper_table
 from reports._validate import DEFAULT_DRAWS, Validation, check_draws, held_out_test, validate
 
-__all__ = ["DEFAULT_DRAWS", "PAPER_COLUMNS", "Ablation", "CompareEntry", "NoFeasibleTrial",
-           "RefusedOutput", "Report", "Validation", "ablate", "ablation_table",
-           "analyse_benchmark", "check_draws", "check_variants", "choice_text", "choose",
-           "compare", "comparison_labels", "export_document", "held_out_test", "load_benchmark",
-           "paper_table",
-           "published_table", "run_benchmark", "validate", "write_ablation", "write_benchmark",
+__all__ = ["DEFAULT_DRAWS", "PAPER_COLUMNS", "Ablation", "CompareEntry", "RefusedOutput", "Report",
+           "Validation", "ablate", "ablation_table", "analyse_benchmark", "check_draws",
+           "check_variants", "compare", "comparison_labels", "export_document", "held_out_test",
+           "load_benchmark", "paper_table", "published_table", "run_benchmark", "validate",
+           "write_ablation", "write_benchmark",
            "write_comparison", "write_export", "write_report"]

@@ -21,9 +21,8 @@ from optuna.trial import FrozenTrial, TrialState
 from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
-from reports._selection import choose
 from reports._validate import DEFAULT_DRAWS, Validation, check_validation, validate
-from tuning import StudySpec, feasible, metric_names, stored_pick, trial_params
+from tuning import StudySpec, choose, feasible, metric_names, stored_pick, trial_params
 
 DPI = 110
 

@@ -15,7 +15,6 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import Params
 from reports._hypervolume import hypervolume_history
 from reports._paper import published_table
-from reports._selection import rule_text
 from reports._tables import paper_table
 from tuning import (
     StudySpec,
@@ -24,6 +23,7 @@ from tuning import (
     fail_reason,
     feasible,
     metric_names,
+    rule_text,
     runs_frame,
     summary,
     trial_with_params,

@@ -29,12 +29,12 @@ from reports._data import (
 )
 from reports._files import spreadsheet_safe, write_text, write_with
 from reports._html import Section, page, table_html
-from reports._selection import choice_text
 from reports._validate import DEFAULT_DRAWS, Validation, held_out_test
 from tuning import (
     Race,
     StudySpec,
     baseline_trials,
+    choice_text,
     load_race,
     metric_names,
     race_table,

@@ -66,8 +66,9 @@ def test_every_public_name_exists(package):
 
 
 @pytest.mark.parametrize("source, problem", [
-    ("from tuning._objective import ATTR_BASELINE", "private module tuning._objective"),
-    ("import tuning._run", "private module tuning._run"),
+    ("from tuning.search._objective import ATTR_BASELINE",
+     "private module tuning.search._objective"),
+    ("import tuning.search._run", "private module tuning.search._run"),
     ("from tuning import ATTR_BASELINE", "`ATTR_BASELINE` is not in tuning.__all__"),
     ("from gw_tune import __version__", "a layer above it"),
     ("from tuning.schema import x", "submodule tuning.schema"),
@@ -82,7 +83,7 @@ def test_the_check_allows_public_names_and_own_modules():
     assert violations("reports", "x.py", source) == []
 
 
-SCHEMA = "tuning/_schema.py"
+SCHEMA = "tuning/storages/_schema.py"
 
 
 def attr_accesses(source: str) -> list[int]:
@@ -101,11 +102,11 @@ def attr_accesses(source: str) -> list[int]:
 
 
 def test_only_the_schema_module_reads_or_writes_user_attrs():
-    """Every user attr a stored study holds is named, written and read in tuning/_schema.py."""
+    """Every user attr a stored study holds is named, written and read in its schema module."""
     bad = [f"{path.relative_to(ROOT)}:{line}" for package in LAYERS
            for path in sorted((ROOT / package).rglob("*.py"))
            if str(path.relative_to(ROOT)) != SCHEMA
            for line in attr_accesses(path.read_text())]
-    assert not bad, "user attrs accessed outside tuning/_schema.py: " + ", ".join(bad)
+    assert not bad, "user attrs accessed outside tuning/storages/_schema.py: " + ", ".join(bad)
     sample = 't.set_user_attr("x", 1)\nt.user_attrs.get("x")\nt.user_attrs["y"]'
     assert sorted(attr_accesses(sample)) == [1, 2, 3]

@@ -10,7 +10,7 @@ import pytest
 
 import gw_tune
 from gw_tune.cli import main
-from tuning._provenance import provenance
+from tuning.search._provenance import provenance
 
 ROOT = Path(__file__).resolve().parents[1]
 

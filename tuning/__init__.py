@@ -1,41 +1,43 @@
-"""The search: YAML studies, the Optuna objective, storage, workers and stored-study queries.
+"""The search: YAML studies, storages, samplers, the search loop and the pick, one subpackage each.
 
-`_spec` parses study files, `_objective` is the objective, `_run` sets a run up and `_search`
-runs its sampler and evaluators, `_confirm` the confirmation race; `_storage` opens storages;
-`_schema` owns what a stored study holds (every user attr and its accessors) and `_inspect` reads
-stored studies.
+- `tuning.spec`: study files (`StudySpec`, `load_study`) and their limits.
+- `tuning.storages`: opening storages (journal, RDB), worker liveness, the stored-study schema and
+  reading stored studies.
+- `tuning.samplers`: OAT, the TPE speedups, GP with its random start.
+- `tuning.search`: a run (`run_study`), the search loop, the objective, forked processes,
+  progress, provenance and the statistics.
+- `tuning.pick`: the confirmation race and the fallback selection rule.
 
-Each name is imported from its module when first used (`_PUBLIC`): listing or showing a stored
-study loads neither the model (numba) nor SciPy, pandas or the RDB layer (SQLAlchemy).
+Each subpackage uses the ones before it in that list, through its `__init__` alone. This
+`__init__` is the public API: each name is imported from its subpackage when first used
+(`_PUBLIC`), so listing or showing a stored study loads neither the model (numba) nor SciPy,
+pandas or the RDB layer (SQLAlchemy).
 """
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from tuning._lazy import lazy_exports
 
 _PUBLIC = {
-    "_confirm": ("NothingToConfirm", "Race", "load_race", "race_table", "run_race"),
-    "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "summary"),
-    "_limits": ("check_options",),
-    "_objective": ("aggregate", "evaluate"),
-    "_processes": ("die_with_parent", "ending_pool", "signals_held"),
-    "_progress": ("Progress",),
-    "_run": ("RunSummary", "StudyMismatch", "build_sampler", "prepare_study", "resolve_workers",
-             "run_study", "trial_target"),
-    "_schema": ("NotAGwTuneStudy", "Pick", "aggregates", "baseline_name", "baseline_trial",
-                "baseline_trials", "benchmark_record", "fail_reason", "latest_holdout",
-                "runs_frame", "stored_fingerprint", "stored_holdout", "stored_pick",
-                "stored_provenance", "stored_spec", "trial_params", "trial_with_params",
-                "wall_time", "write_benchmark_record", "write_holdout"),
-    "_secrets": ("hide_password", "hide_passwords"),
-    "_spec": ("CONFIRM_FIRST_DRAW", "DEATH_AGGREGATES", "HOLDOUT_FIRST_DRAW", "SAMPLERS",
-              "ConfigError", "SelectionSpec", "StudySpec", "load_study", "mask_uri",
-              "parse_study", "resolve_study_path"),
-    "_stats": ("holm", "holm_adjusted", "paired", "rate_bounds", "rate_interval"),
-    "_storage": ("DEFAULT_STORAGE", "connection_lost", "describe", "open_storage"),
+    "spec": ("CONFIRM_FIRST_DRAW", "DEATH_AGGREGATES", "HOLDOUT_FIRST_DRAW", "SAMPLERS",
+             "ConfigError", "SelectionSpec", "StudySpec", "check_options", "hide_password",
+             "hide_passwords", "load_study", "mask_uri", "parse_study", "resolve_study_path"),
+    "storages": ("DEFAULT_STORAGE", "NotAGwTuneStudy", "Pick", "StudyNotFound", "aggregates",
+                 "baseline_name", "baseline_trial", "baseline_trials", "benchmark_record",
+                 "connection_lost", "describe", "fail_reason", "feasible", "latest_holdout",
+                 "list_studies", "load", "metric_names", "open_storage", "runs_frame",
+                 "stored_fingerprint", "stored_holdout", "stored_pick", "stored_provenance",
+                 "stored_spec", "summary", "trial_params", "trial_with_params", "wall_time",
+                 "write_benchmark_record", "write_holdout"),
+    "search": ("Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler",
+               "die_with_parent", "ending_pool", "evaluate", "holm", "holm_adjusted", "paired",
+               "prepare_study", "rate_bounds", "rate_interval", "resolve_workers", "run_study",
+               "signals_held", "trial_target"),
+    "pick": ("NoFeasibleTrial", "NothingToConfirm", "Race", "choice_text", "choose", "load_race",
+             "race_table", "rule_text", "run_race"),
 }
-_MODULE_OF = {name: module for module, names in _PUBLIC.items() for name in names}
 
 __all__ = [
     # study files
@@ -46,8 +48,9 @@ __all__ = [
     "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "die_with_parent",
     "ending_pool", "evaluate", "prepare_study", "resolve_workers", "run_study", "signals_held",
     "trial_target",
-    # the confirmation race
-    "NothingToConfirm", "Pick", "Race", "load_race", "race_table", "run_race",
+    # the pick: the confirmation race and the fallback rule
+    "NoFeasibleTrial", "NothingToConfirm", "Pick", "Race", "choice_text", "choose", "load_race",
+    "race_table", "rule_text", "run_race",
     # storages and stored studies
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
     "baseline_trial", "baseline_trials", "benchmark_record", "connection_lost", "describe",
@@ -60,67 +63,41 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    """A public name, imported from its module on first use (PEP 562)."""
-    module = _MODULE_OF.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *__all__})
-
+__getattr__, __dir__ = lazy_exports(__name__, _PUBLIC, globals())
 
 if TYPE_CHECKING:
-    from tuning._confirm import NothingToConfirm, Race, load_race, race_table, run_race
-    from tuning._inspect import (
-        StudyNotFound,
-        feasible,
-        list_studies,
-        load,
-        metric_names,
-        summary,
+    from tuning.pick import (
+        NoFeasibleTrial,
+        NothingToConfirm,
+        Race,
+        choice_text,
+        choose,
+        load_race,
+        race_table,
+        rule_text,
+        run_race,
     )
-    from tuning._limits import check_options
-    from tuning._objective import aggregate, evaluate
-    from tuning._processes import die_with_parent, ending_pool, signals_held
-    from tuning._progress import Progress
-    from tuning._run import (
+    from tuning.search import (
+        Progress,
         RunSummary,
         StudyMismatch,
+        aggregate,
         build_sampler,
+        die_with_parent,
+        ending_pool,
+        evaluate,
+        holm,
+        holm_adjusted,
+        paired,
         prepare_study,
+        rate_bounds,
+        rate_interval,
         resolve_workers,
         run_study,
+        signals_held,
         trial_target,
     )
-    from tuning._schema import (
-        NotAGwTuneStudy,
-        Pick,
-        aggregates,
-        baseline_name,
-        baseline_trial,
-        baseline_trials,
-        benchmark_record,
-        fail_reason,
-        latest_holdout,
-        runs_frame,
-        stored_fingerprint,
-        stored_holdout,
-        stored_pick,
-        stored_provenance,
-        stored_spec,
-        trial_params,
-        trial_with_params,
-        wall_time,
-        write_benchmark_record,
-        write_holdout,
-    )
-    from tuning._secrets import hide_password, hide_passwords
-    from tuning._spec import (
+    from tuning.spec import (
         CONFIRM_FIRST_DRAW,
         DEATH_AGGREGATES,
         HOLDOUT_FIRST_DRAW,
@@ -128,10 +105,43 @@ if TYPE_CHECKING:
         ConfigError,
         SelectionSpec,
         StudySpec,
+        check_options,
+        hide_password,
+        hide_passwords,
         load_study,
         mask_uri,
         parse_study,
         resolve_study_path,
     )
-    from tuning._stats import holm, holm_adjusted, paired, rate_bounds, rate_interval
-    from tuning._storage import DEFAULT_STORAGE, connection_lost, describe, open_storage
+    from tuning.storages import (
+        DEFAULT_STORAGE,
+        NotAGwTuneStudy,
+        Pick,
+        StudyNotFound,
+        aggregates,
+        baseline_name,
+        baseline_trial,
+        baseline_trials,
+        benchmark_record,
+        connection_lost,
+        describe,
+        fail_reason,
+        feasible,
+        latest_holdout,
+        list_studies,
+        load,
+        metric_names,
+        open_storage,
+        runs_frame,
+        stored_fingerprint,
+        stored_holdout,
+        stored_pick,
+        stored_provenance,
+        stored_spec,
+        summary,
+        trial_params,
+        trial_with_params,
+        wall_time,
+        write_benchmark_record,
+        write_holdout,
+    )

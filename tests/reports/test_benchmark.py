@@ -25,8 +25,8 @@ from tests.reports.test_browser import (  # noqa: F401 — fixtures
     png_pixels_vary,
 )
 from tuning import load, load_study, open_storage, stored_spec, trial_params
-from tuning._schema import benchmark_key as attr_key
-from tuning._spec import shipped_studies
+from tuning.spec._spec import shipped_studies
+from tuning.storages._schema import benchmark_key as attr_key
 
 BENCH = {"name": "tb", "study": "smoke", "samplers": ["oat", "random", "tpe"], "seeds": 2,
          "checkpoints": [5, 9], "holdout_draws": 3, "options": {"tpe": {"n_startup_trials": 3}},

@@ -15,11 +15,12 @@ import pytest
 import yaml
 
 from agent import Params, run_suite
-from reports import DEFAULT_DRAWS, Validation, choose
+from reports import DEFAULT_DRAWS, Validation
 from tests.conftest import one_line_error
 from tests.tuning.conftest import TINY
 from tuning import (
     HOLDOUT_FIRST_DRAW,
+    choose,
     load_study,
     parse_study,
     run_study,

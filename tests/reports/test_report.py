@@ -11,19 +11,20 @@ import pytest
 import scipy.stats
 
 from agent import METRICS, Params
-from reports import DEFAULT_DRAWS, choose, paper_table, published_table
+from reports import DEFAULT_DRAWS, paper_table, published_table
 from reports._curves import alive_average
 from reports._hypervolume import hypervolume_2d, hypervolume_history
 from tuning import (
     CONFIRM_FIRST_DRAW,
     HOLDOUT_FIRST_DRAW,
+    choose,
     evaluate,
     feasible,
     runs_frame,
     stored_pick,
     stored_spec,
 )
-from tuning._spec import SelectionSpec
+from tuning.spec._spec import SelectionSpec
 
 FIGURES = ["pareto.png", "history.png", "importances.png", "curves.png", "path.png",
            "confirmation.png"]
@@ -51,7 +52,7 @@ def test_trials_table_of_every_state():
     from optuna.trial import TrialState
 
     from reports._data import trials_table
-    from tuning import _schema as schema
+    from tuning.storages import _schema as schema
 
     study = optuna.create_study(directions=["maximize", "minimize"])
     study.set_metric_names(["MH", "MWG"])
@@ -281,9 +282,9 @@ def test_single_objective_rule_and_its_words():
     import optuna
 
     from reports._data import summary_table
-    from reports._selection import choice_text, rule_text
     from tests.tuning.conftest import TINY
     from tuning import parse_study
+    from tuning.pick._selection import choice_text, rule_text
 
     spec = parse_study({**TINY, "objectives": [{"metric": "MWG", "direction": "minimize"}],
                         "selection": {"rule": "knee"}}, source="single.yaml")

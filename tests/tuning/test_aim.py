@@ -8,7 +8,7 @@ import pytest
 
 from agent import Params
 from tuning import evaluate, load, open_storage, parse_study, run_race, run_study
-from tuning._confirm import select_candidates
+from tuning.pick._confirm import select_candidates
 
 from .conftest import TINY
 

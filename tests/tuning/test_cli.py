@@ -260,7 +260,7 @@ def test_help_tells_the_two_meanings_of_study_apart(capsys):
 def test_handover_asks_the_first_sampler_below_until_and_the_second_after():
     import optuna
 
-    from tuning._handover import Handover
+    from tuning.samplers._handover import Handover
 
     def params(sampler, n):
         study = optuna.create_study(sampler=sampler)
@@ -280,8 +280,8 @@ def test_gp_until_hands_the_study_over_to_tpe(write_study, journal, cli):
     import optuna
 
     from tuning import build_sampler, load_study
-    from tuning._handover import Handover
-    from tuning._tpe import TPESampler
+    from tuning.samplers._handover import Handover
+    from tuning.samplers._tpe import TPESampler
 
     path = write_study(sampler={"name": "gp", "seed": 0, "until": 5,
                                 "options": {"n_startup_trials": 2}})

@@ -15,8 +15,8 @@ import pytest
 from optuna.trial import TrialState
 
 from tuning import load, load_race, open_storage, runs_frame, stored_spec, trial_params
-from tuning._columns import CODEC, is_packed, pack, unpack
-from tuning._schema import ATTR_RESULT, ATTR_RUNS, race_blocks, result_attrs
+from tuning.storages._columns import CODEC, is_packed, pack, unpack
+from tuning.storages._schema import ATTR_RESULT, ATTR_RUNS, race_blocks, result_attrs
 
 DATA = Path(__file__).parent / "data"
 OLD_JOURNAL = DATA / "v0.2-json-columns.journal"
@@ -124,7 +124,7 @@ def test_a_new_race_block_is_stored_packed_and_read_as_columns():
     study = optuna.create_study(directions=["maximize", "minimize"])
     runs = {"draw": [100000, 100001], "env": ["ES20M5", "ES20M5"], "MH": [1.25, math.nan],
             "died": [False, True]}
-    from tuning._schema import write_race_block
+    from tuning.storages._schema import write_race_block
 
     write_race_block(study, "r1", 1, {"draws": [100000, 100001], "runs": {"3": runs}})
     assert is_packed(study.user_attrs["race:r1:block:1"]["runs"]["3"])
@@ -162,7 +162,7 @@ def journal_study(write_study, tmp_path, request):
 
 def test_a_journal_keeps_the_runs_in_its_run_file(journal_study):
     from agent import run_suite
-    from tuning._runfile import MAGIC, in_file
+    from tuning.storages._runfile import MAGIC, in_file
 
     spec, journal = journal_study
     records = _raw_records(journal)
@@ -194,7 +194,7 @@ def test_bytes_a_crash_left_in_the_run_file_are_skipped(journal_study):
 
 
 def test_a_missing_or_damaged_run_file_is_named(journal_study, tmp_path, monkeypatch):
-    from tuning import _runfile
+    from tuning.storages import _runfile
 
     spec, journal = journal_study
     study = load(open_storage(str(journal), create=False), spec.name)
@@ -218,7 +218,7 @@ def test_a_missing_or_damaged_run_file_is_named(journal_study, tmp_path, monkeyp
 def test_a_run_file_another_process_made_is_found(journal_study, monkeypatch):
     """The tuner benchmark opens its journal, then a pool of processes runs the studies (and
     makes the run file), then it reads their trials."""
-    from tuning import _runfile
+    from tuning.storages import _runfile
 
     spec, journal = journal_study
     monkeypatch.setattr(_runfile, "_OPEN", {})

@@ -27,8 +27,8 @@ from tuning import (
     run_study,
     stored_pick,
 )
-from tuning._confirm import RULES, race_blocks, replay, select_candidates, verdict
-from tuning._stats import holm, over_limit_p, paired, rate_bounds
+from tuning.pick._confirm import RULES, race_blocks, replay, select_candidates, verdict
+from tuning.search._stats import holm, over_limit_p, paired, rate_bounds
 
 from .conftest import TINY, gw_tune_subprocess
 

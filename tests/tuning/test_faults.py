@@ -27,8 +27,8 @@ from optuna.trial import TrialState
 
 from tests.conftest import one_line_error
 from tuning import load_study, signals_held
-from tuning._processes import STOP_SIGNALS, ending_pool
-from tuning._schema import SESSION_ENDED
+from tuning.search._processes import STOP_SIGNALS, ending_pool
+from tuning.storages._schema import SESSION_ENDED
 
 from .conftest import TINY, gw_tune_subprocess
 from .test_workers import kill_mid_search, trials_of
@@ -138,15 +138,15 @@ def test_a_stop_right_after_the_first_session_record_still_ends_the_session(
         write_study, journal, monkeypatch):
     """The signal of the test above, landing between the session's first record (what that test
     waits for) and the environments' build: the record must still say the session ended."""
-    import tuning._run
+    import tuning.search._run
 
     def interrupted(*_args, **_kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(tuning._run, "session_seed", interrupted)  # the step after the record
+    monkeypatch.setattr(tuning.search._run, "session_seed", interrupted)  # after the record
     spec = load_study(str(write_study()))
     with pytest.raises(KeyboardInterrupt):
-        tuning._run.run_study(spec, storage_url=journal, trials=2)
+        tuning.search._run.run_study(spec, storage_url=journal, trials=2)
     (record,) = sessions(journal, spec.name).values()
     assert record.get(SESSION_ENDED)
 
@@ -250,12 +250,12 @@ def test_full_disk_is_one_line_and_the_journal_stays_whole(workers, write_study,
 
 def test_a_worker_in_another_pid_namespace_is_not_judged_dead(tmp_path):
     """Same hostname and kernel, another PID table (a container on the host's network)."""
-    from tuning._storage import _alive, worker_id
+    from tuning.storages._storage import _alive, worker_id
 
     if shutil.which("unshare") is None:
         pytest.skip("no unshare(1)")
     proc = subprocess.Popen(["unshare", "--pid", "--fork", "--mount-proc", sys.executable, "-c",
-                             "from tuning._storage import worker_id; import time; "
+                             "from tuning.storages._storage import worker_id; import time; "
                              "print(worker_id(), flush=True); time.sleep(60)"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=Path(__file__).resolve().parents[2])
@@ -613,7 +613,7 @@ def test_yaml_1_2_floats(write_study):
 # ------------------------------------------------------------------- 9: session seeds
 
 def test_session_ranks_differ_for_sessions_started_together():
-    from tuning._run import session_rank
+    from tuning.search._run import session_rank
 
     both = {"session:a": {}, "session:b": {}}
     assert session_rank(both, "session:a") != session_rank(both, "session:b")

@@ -16,10 +16,10 @@ import pandas as pd
 import pytest
 
 from gw_tune._base import text_table
-from tuning._inspect import feasible_front
+from tuning.storages._inspect import feasible_front
 
 OLD_JOURNAL = Path(__file__).parent / "data" / "v0.2-json-columns.journal"
-HEAVY = ("numba", "scipy", "pandas", "sqlalchemy", "agent._kernel", "tuning._confirm")
+HEAVY = ("numba", "scipy", "pandas", "sqlalchemy", "agent._kernel", "tuning.pick._confirm")
 
 
 @pytest.mark.parametrize("command", [["studies"], ["show", "--study", "old-format"],

@@ -17,8 +17,8 @@ from optuna.trial import TrialState, create_trial
 
 from tests.conftest import one_line_error
 from tuning import load, load_study, open_storage, parse_study, run_study
-from tuning._oat import Rule, default_order, distribution, grid, start_values
-from tuning._schema import ATTR_OAT, worker_of
+from tuning.samplers._oat import Rule, default_order, distribution, grid, start_values
+from tuning.storages._schema import ATTR_OAT, worker_of
 
 from .conftest import TINY, gw_tune_subprocess
 
@@ -278,8 +278,8 @@ def test_final_space_runs_resumes_and_reports(tmp_path, cli):
 def test_running_trials_claim_their_points(write_study, journal):
     """In one process, trials asked and not yet told: a running baseline (whose params are only
     partly stored yet) and a running OAT trial both keep later proposals off their points."""
-    from tuning._oat import oat_sampler
-    from tuning._objective import suggest
+    from tuning.samplers._oat import oat_sampler
+    from tuning.search._objective import suggest
 
     spec = load_study(str(write_study(sampler=oat())))
     run_study(spec, storage_url=journal, trials=1)  # trial 0: the paper-final baseline

@@ -1,4 +1,4 @@
-"""`tuning._parzen` must give Optuna's Parzen-estimator floats exactly, on every path."""
+"""`tuning.samplers._parzen` must give Optuna's Parzen-estimator floats exactly, on every path."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from optuna.samplers._tpe.probability_distributions import (
 )
 from optuna.samplers._tpe.sampler import default_weights
 
-from tuning import _parzen
+from tuning.samplers import _parzen
 
 SPECIAL = [-np.inf, np.inf, np.nan, 0.0, -0.0, 6.0, -6.0, 20.0, -20.0, np.nextafter(6, 7),
            np.nextafter(-20, -21), -1 / 2**0.5 * 2**0.5, 2**0.5, -40.0, 40.0, 1e-300, -1e-300]

@@ -48,8 +48,8 @@ def test_a_password_in_the_query_is_hidden_too():
 
 def test_texts_and_command_lines():
     from tuning import hide_passwords
-    from tuning._provenance import provenance
-    from tuning._secrets import hidden_argv
+    from tuning.search._provenance import provenance
+    from tuning.spec._secrets import hidden_argv
 
     url = f"postgresql+psycopg2://postgres:{SECRET}@127.0.0.1:5432/test"
     assert hide_passwords(f"--storage '{url}': cannot connect") == \

@@ -11,7 +11,7 @@ import pytest
 
 from agent import SUITE, Params
 from tuning import ConfigError, load_study, parse_study
-from tuning._spec import KEYS, shipped_studies
+from tuning.spec._spec import KEYS, shipped_studies
 
 from .conftest import TINY
 

@@ -1,7 +1,7 @@
 """The two speed-ups that stand in for Optuna parts: they must behave exactly like those parts.
 
-`tuning._tpe.TPESampler` (with `tuning._parzen`'s numerics) must sample what
-`optuna.samplers.TPESampler` samples, and `tuning._rdb.BulkRDBStorage` must store what
+`tuning.samplers._tpe.TPESampler` (with `tuning.samplers._parzen`'s numerics) must sample what
+`optuna.samplers.TPESampler` samples, and `tuning.storages._rdb.BulkRDBStorage` must store what
 `optuna.storages.RDBStorage` stores. Both override private methods of Optuna 5; these tests are
 what tells a new Optuna release broke them.
 """
@@ -23,10 +23,10 @@ from optuna.study import StudyDirection
 from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning import _parzen, _tpe
-from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
-from tuning._search import _StudyRows
-from tuning._tpe import TPESampler, nondomination_rank
+from tuning.samplers import _parzen, _tpe
+from tuning.samplers._tpe import TPESampler, nondomination_rank
+from tuning.search._search import _StudyRows
+from tuning.storages._rdb import BulkRDBStorage, SamplerRows, ahead_of
 
 
 def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) -> list[dict]:

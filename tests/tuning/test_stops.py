@@ -16,7 +16,7 @@ from optuna.trial import TrialState
 
 from tests.conftest import one_line_error
 from tuning import load_study
-from tuning._schema import SESSION_ENDED
+from tuning.storages._schema import SESSION_ENDED
 
 from .conftest import gw_tune_subprocess
 from .test_faults import (
@@ -122,7 +122,7 @@ def test_a_killed_evaluator_is_one_line_naming_it(write_study, tmp_path):
 
 @pytest.fixture
 def evaluators(write_study):
-    from tuning._search import Evaluators
+    from tuning.search._search import Evaluators
 
     pool = Evaluators(load_study(str(write_study(suite=SLOW_START))), 2)
     yield pool
@@ -135,7 +135,7 @@ def values() -> dict:
 
 def test_an_evaluator_killed_with_jobs_unread_is_evaluator_died(evaluators):
     """Jobs still unread in its pipe: the parent's read fails with ConnectionResetError."""
-    from tuning._search import EvaluatorDied
+    from tuning.search._search import EvaluatorDied
 
     for job in range(4):  # two each: one running, one unread
         evaluators.submit(job, values())
@@ -149,7 +149,7 @@ def test_an_evaluator_killed_with_jobs_unread_is_evaluator_died(evaluators):
 
 def test_a_job_for_a_dead_evaluator_is_evaluator_died(evaluators):
     """Its pipe is closed: the send fails with BrokenPipeError."""
-    from tuning._search import EvaluatorDied
+    from tuning.search._search import EvaluatorDied
 
     for proc in evaluators.procs:
         os.kill(proc.pid, signal.SIGKILL)

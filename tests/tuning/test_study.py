@@ -21,7 +21,7 @@ from tuning import (
     trial_params,
     wall_time,
 )
-from tuning._schema import SURPLUS
+from tuning.storages._schema import SURPLUS
 
 
 @pytest.fixture(params=["journal", "sqlite"])
@@ -117,7 +117,7 @@ def test_failing_trial_keeps_reason_and_study_goes_on(write_study, journal):
 
 def test_infinite_objective_fails_the_trial(write_study, journal, monkeypatch):
     """inf is accepted by Optuna as COMPLETE: the objective must refuse it itself."""
-    import tuning._objective as objective
+    import tuning.search._objective as objective
 
     real = objective.aggregate
     monkeypatch.setattr(objective, "aggregate", lambda runs: {**real(runs), "MWG": math.inf})

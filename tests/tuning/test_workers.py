@@ -12,7 +12,7 @@ import pytest
 from optuna.trial import TrialState
 
 from tuning import load_study
-from tuning._schema import worker_of
+from tuning.storages._schema import worker_of
 
 from .conftest import gw_tune_subprocess
 
@@ -133,7 +133,7 @@ def test_ctrl_c_then_resume(workers, write_study, tmp_path):
 def test_trial_killed_before_it_named_its_worker_is_reaped(write_study, tmp_path):
     """An orphan RUNNING trial (no worker attr) is dead once no listed worker is alive."""
     from tuning import load, open_storage
-    from tuning._storage import reap_dead_trials, worker_id
+    from tuning.storages._storage import reap_dead_trials, worker_id
 
     spec = load_study(str(write_study()))
     url = str(tmp_path / "orphan.journal")
@@ -156,11 +156,11 @@ def test_journal_lock_of_a_killed_process_is_free_at_once(tmp_path):
     import sys
     import threading
 
-    from tuning._storage import FlockLock
+    from tuning.storages._storage import FlockLock
 
     path = str(tmp_path / "j.journal.lock")
     holder = subprocess.Popen([sys.executable, "-c", f"""
-from tuning._storage import FlockLock
+from tuning.storages._storage import FlockLock
 import time
 FlockLock({path!r}).acquire()
 print("locked", flush=True)
@@ -205,7 +205,7 @@ def test_workers_default_to_every_core(write_study, tmp_path):
 
 def test_evaluators_yield_the_cores_to_the_sampler(write_study):
     """The evaluators run at a lower priority than the parent, which feeds them all."""
-    from tuning._search import EVALUATOR_NICENESS, Evaluators
+    from tuning.search._search import EVALUATOR_NICENESS, Evaluators
 
     spec = load_study(str(write_study()))
     pool = Evaluators(spec, 2)

@@ -9,9 +9,8 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import did_you_mean
-from tuning import _schema as schema
-from tuning._limits import check_name
-from tuning._spec import ConfigError
+from tuning.spec import ConfigError, check_name
+from tuning.storages import _schema as schema
 
 
 class StudyNotFound(LookupError):

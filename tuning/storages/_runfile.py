@@ -1,6 +1,6 @@
 """A journal's run file: its trials' packed per-run columns, beside it (`<journal>.runs`).
 
-The journal keeps each trial's column header (names and kinds, `tuning._columns`) and where its
+The journal keeps each trial's column header (names and kinds, `_columns`) and where its
 bytes are in the run file; the run file holds the compressed bytes, one trial after another:
 
     b"gw-tune runs 1\\n", the file's id (16 bytes), then each trial's bytes, appended
@@ -22,7 +22,7 @@ import zlib
 from pathlib import Path
 from typing import Any
 
-from tuning import _columns as columns
+from tuning.storages import _columns as columns
 
 MAGIC = b"gw-tune runs 1\n"
 _HEADER = len(MAGIC) + 16
@@ -88,7 +88,7 @@ class RunFile:
                     os.fdatasync(fd)
             except OSError as exc:
                 os.ftruncate(fd, end)  # no partial table stays behind
-                from tuning._journal import JournalWriteError
+                from tuning.storages._journal import JournalWriteError
 
                 error = JournalWriteError(f"cannot write the run file {self.path}: "
                                           f"{exc.strerror or exc}; nothing was half-written "

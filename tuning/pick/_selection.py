@@ -11,7 +11,8 @@ import optuna
 from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning import SelectionSpec, StudySpec, stored_pick
+from tuning.spec import SelectionSpec, StudySpec
+from tuning.storages import stored_pick
 
 
 class NoFeasibleTrial(RuntimeError):

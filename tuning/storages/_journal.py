@@ -20,9 +20,9 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.storages.journal._file import BaseJournalFileLock, get_lock_file
 from optuna.storages.journal._storage import JournalOperation
 
-from tuning import _schema as schema
-from tuning._runfile import RunFile
-from tuning._spec import ConfigError
+from tuning.spec import ConfigError
+from tuning.storages import _schema as schema
+from tuning.storages._runfile import RunFile
 
 _TAIL_CHUNK = 1 << 16
 

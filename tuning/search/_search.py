@@ -38,12 +38,18 @@ from optuna.storages import BaseStorage
 from optuna.storages._heartbeat import BaseHeartbeat
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning import _schema as schema
-from tuning._objective import aim_values, constraint_value, evaluate, suggest
-from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
-from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
-from tuning._spec import StudySpec
-from tuning._storage import MAX_RETRIES, run_file, worker_id
+from tuning.search._objective import aim_values, constraint_value, evaluate, suggest
+from tuning.search._processes import STOP_SIGNALS, die_with_parent, signals_held
+from tuning.spec import StudySpec
+from tuning.storages import (
+    MAX_RETRIES,
+    BulkRDBStorage,
+    SamplerRows,
+    ahead_of,
+    run_file,
+    schema,
+    worker_id,
+)
 
 SYNC_INTERVAL = 1.0
 """Seconds between reads of the storage for other processes' trials (and enqueued ones)."""

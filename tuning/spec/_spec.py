@@ -20,7 +20,7 @@ from agent import (
     load_yaml_file,
     parse_name,
 )
-from tuning._limits import (
+from tuning.spec._limits import (
     MAX_DESCRIPTION,
     MAX_DRAWS,
     MAX_SEED,
@@ -104,7 +104,7 @@ class SamplerSpec:
     options: dict[str, Any] = dataclasses.field(default_factory=dict)
     until: int | None = None
     """gp only: the trials numbered below this are GP's, the later ones multivariate TPE's
-    (`tuning._handover`); None: GP throughout."""
+    (`tuning.samplers._handover`); None: GP throughout."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,7 +117,7 @@ class SelectionSpec:
 
 @dataclasses.dataclass(frozen=True)
 class ConfirmSpec:
-    """The confirmation race after the search (tuning/_confirm.py; docs/studies.md)."""
+    """The confirmation race after the search (tuning/pick/_confirm.py; docs/studies.md)."""
 
     candidates: int = 12
     """Search trials that enter the race (the baselines come on top)."""
@@ -288,7 +288,7 @@ def parse_study(data: Any, *, source: str) -> StudySpec:
 
 
 def _check_limits(c: _Checker, spec: StudySpec) -> None:
-    """Name, sizes and sampler options within docs/studies.md's limits (tuning/_limits.py)."""
+    """Name, sizes and sampler options within docs/studies.md's limits (tuning/spec/_limits.py)."""
     try:
         check_name(spec.name)
     except ValueError as exc:
@@ -636,8 +636,8 @@ def _parse_tracking(c: _Checker, data: Any) -> str | None:
 
 def mask_uri(uri: str) -> str:
     """`uri` with its password shown as `***`: tracking URIs go through the same masking as
-    storage URLs (`tuning._secrets.hide_password`)."""
-    from tuning._secrets import hide_password
+    storage URLs (`tuning.spec._secrets.hide_password`)."""
+    from tuning.spec._secrets import hide_password
 
     return hide_password(uri)
 

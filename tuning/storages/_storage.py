@@ -17,15 +17,19 @@ from optuna.storages import BaseStorage, JournalStorage, RetryHeartbeatStaleTria
 from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
 from optuna.trial import TrialState
 
-from tuning import _schema as schema
-from tuning._journal import GuardedJournalBackend, JournalDamaged, locate_damage, looks_like_journal
-from tuning._runfile import RunFile
-from tuning._runfile import path_for as runs_path
-from tuning._secrets import hide_password, hide_passwords
-from tuning._spec import ConfigError
+from tuning.spec import ConfigError, hide_password, hide_passwords
+from tuning.storages import _schema as schema
+from tuning.storages._journal import (
+    GuardedJournalBackend,
+    JournalDamaged,
+    locate_damage,
+    looks_like_journal,
+)
+from tuning.storages._runfile import RunFile
+from tuning.storages._runfile import path_for as runs_path
 
 if TYPE_CHECKING:
-    from tuning._rdb import BulkRDBStorage
+    from tuning.storages._rdb import BulkRDBStorage
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
 """Embedded default: an Optuna journal file (no server; file-locked for several processes)."""
@@ -144,7 +148,7 @@ def _rdb(url: str) -> BulkRDBStorage:
     hosts."""
     import sqlalchemy.exc  # here: a journal needs neither SQLAlchemy nor the RDB layer
 
-    from tuning._rdb import BulkRDBStorage
+    from tuning.storages._rdb import BulkRDBStorage
 
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):

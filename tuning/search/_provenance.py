@@ -10,7 +10,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
-from tuning._secrets import hidden_argv
+from tuning.spec import hidden_argv
 
 PACKAGES = ("numpy", "scipy", "pandas", "numba", "optuna", "matplotlib", "pyyaml", "sqlalchemy")
 

@@ -25,11 +25,19 @@ import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import METRICS, Params, prepare_environments, run_suite, usable_cores, warm_up
-from tuning import _schema as schema
-from tuning._processes import die_with_parent, ending_pool, signals_held
-from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
-from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfigError, ConfirmSpec, StudySpec
-from tuning._stats import Paired, holm, mean_bounds, over_limit_p, paired, rate_bounds
+from tuning.search import (
+    Paired,
+    die_with_parent,
+    ending_pool,
+    holm,
+    mean_bounds,
+    over_limit_p,
+    paired,
+    rate_bounds,
+    signals_held,
+)
+from tuning.spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfigError, ConfirmSpec, StudySpec
+from tuning.storages import Pick, race_blocks, runs_frame, schema, stored_pick, trial_params
 
 
 class NothingToConfirm(RuntimeError):

@@ -24,11 +24,11 @@ Study attrs:
 
 Trial attrs:
     result               one attr (one row to write and read on an RDB storage) holding:
-      worker             the id of the process that evaluated it (`tuning._storage.worker_id`)
+      worker             the id of the process that evaluated it (`_storage.worker_id`)
       agent_params       the full agent `Params` it ran
       runs               its per-(draw, environment) metrics, as columns packed by
-                         `tuning._columns`; in a journal, the header here and the bytes in the
-                         journal's run file (`tuning._runfile`). gw-tune 0.2 stored them as
+                         `_columns`; in a journal, the header here and the bytes in the
+                         journal's run file (`_runfile`). gw-tune 0.2 stored them as
                          JSON lists; still read
       aggregates         the metric means, `deaths` and `death_rate` over those runs
       wall_time          seconds spent in the evaluation
@@ -38,7 +38,7 @@ Trial attrs:
     baseline             the preset or parameter file an enqueued baseline repeats
     retries, retry_of    on a trial enqueued again after its worker died: how often, and which trial
     oat                  under the one-at-a-time sampler: the step that proposed the trial, its
-                         incumbent and value (`tuning._oat.Proposal.tag`), written before its params
+                         incumbent and value (`_oat.Proposal.tag`), written before its params
 """
 
 from __future__ import annotations
@@ -53,10 +53,9 @@ import optuna
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
-from tuning import _columns as columns
-from tuning import _runfile as runfile
-from tuning._secrets import hide_passwords
-from tuning._spec import ConfigError, StudySpec, parse_study
+from tuning.spec import ConfigError, StudySpec, hide_passwords, parse_study
+from tuning.storages import _columns as columns
+from tuning.storages import _runfile as runfile
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -106,7 +105,7 @@ def result_attrs(params: Params, runs: dict[str, Any], aggregates: dict[str, flo
 
 
 def pack_runs(runs: dict[str, list[Any]]) -> dict[str, Any]:
-    """Per-run columns as stored (`tuning._columns`); the evaluators pack their own, so the
+    """Per-run columns as stored (`tuning.storages._columns`); the evaluators pack their own, so the
     search loop does not."""
     return columns.pack(runs)
 

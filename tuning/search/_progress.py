@@ -9,8 +9,7 @@ from typing import TextIO
 import optuna
 from optuna.trial import TrialState
 
-from tuning._inspect import metric_names
-from tuning._schema import is_surplus
+from tuning.storages import is_surplus, metric_names
 
 
 class Progress:

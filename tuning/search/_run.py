@@ -19,15 +19,12 @@ from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
-from tuning import _schema as schema
-from tuning._handover import Handover, gp_sampler
-from tuning._oat import oat_sampler, start_values
-from tuning._processes import STOP_SIGNALS, signals_held
-from tuning._provenance import provenance
-from tuning._search import search
-from tuning._spec import ConfigError, SamplerSpec, StudySpec
-from tuning._storage import describe, open_storage, reap_dead_trials, worker_id
-from tuning._tpe import TPESampler
+from tuning.samplers import Handover, TPESampler, gp_sampler, oat_sampler, start_values
+from tuning.search._processes import STOP_SIGNALS, signals_held
+from tuning.search._provenance import provenance
+from tuning.search._search import search
+from tuning.spec import ConfigError, SamplerSpec, StudySpec
+from tuning.storages import describe, open_storage, reap_dead_trials, schema, worker_id
 
 
 class StudyMismatch(ConfigError):

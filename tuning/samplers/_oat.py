@@ -34,8 +34,8 @@ from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params
-from tuning import _schema as schema
-from tuning._spec import ParamSpec, StudySpec
+from tuning.spec import ParamSpec, StudySpec
+from tuning.storages import schema
 
 Distribution = FloatDistribution | IntDistribution | CategoricalDistribution
 """The distributions a study's search space holds (`distribution`)."""
@@ -123,7 +123,7 @@ def default_order(search: Sequence[ParamSpec]) -> tuple[str, ...]:
 
 
 def distribution(p: ParamSpec) -> Distribution:
-    """The Optuna distribution `tuning._objective.suggest` asks for."""
+    """The Optuna distribution `tuning.search._objective.suggest` asks for."""
     if p.choices is not None:  # categorical
         return CategoricalDistribution(list(p.choices))
     assert p.low is not None and p.high is not None  # parse_study requires both for a range

@@ -8,7 +8,7 @@ where the runs between two asks leave the caches cold. A finished trial never ch
 subclass keeps a ledger of the study's trials up to its first unfinished one, each sorted out
 once, its parameters and values rows of arrays; an ask reads only the trials after them and
 splits by position. It ranks two objectives with one sort (`nondomination_rank`), and builds the
-Parzen estimators and computes their samples and log-densities with `tuning._parzen`, which gives
+Parzen estimators and computes their samples and log-densities with `_parzen`, which gives
 Optuna's floats in fewer passes; otherwise it runs Optuna's own code. It samples exactly what
 Optuna's sampler samples (tested against it, `tests/tuning/test_speedups.py`): it overrides
 private methods of Optuna 5, which that test guards.
@@ -31,7 +31,7 @@ from optuna.study import Study, StudyDirection
 from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning import _parzen
+from tuning.samplers import _parzen
 
 _Space = tuple[tuple[str, BaseDistribution], ...]
 

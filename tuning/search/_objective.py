@@ -8,8 +8,8 @@ import optuna
 import pandas as pd
 
 from agent import METRICS, Params, run_suite
-from tuning._spec import DEATH_AGGREGATES, ParamSpec, StudySpec
-from tuning._stats import rate_bounds
+from tuning.search._stats import rate_bounds
+from tuning.spec import DEATH_AGGREGATES, ParamSpec, StudySpec
 
 
 def suggest(trial: optuna.Trial, search: tuple[ParamSpec, ...]) -> dict[str, Any]:

@@ -1,0 +1,91 @@
+"""Storages: where studies are kept, and what a stored study holds.
+
+- `_storage`: opening a storage from a URL or journal path (`open_storage`), and worker liveness
+  (`worker_id`, `reap_dead_trials`: trials of dead processes failed and queued again).
+- `_journal`: the journal file guarded against torn and damaged writes; `_runfile`: the per-run
+  columns kept in a file beside it.
+- `_rdb`: the RDB storage with one write per finished trial and light reads for the sampler.
+- `_schema` (exported as `schema`): every user attr a stored study holds, written and read only
+  there; `_columns`: the per-run columns packed.
+- `_inspect`: reading stored studies (`list_studies`, `load`, `summary`).
+
+Uses `tuning.spec`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from tuning._lazy import lazy_exports
+
+_PUBLIC = {
+    "_storage": ("DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
+                 "reap_dead_trials", "run_file", "worker_id"),
+    "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "summary"),
+    "_schema": ("schema", "NotAGwTuneStudy", "Pick", "aggregates", "baseline_name",
+                "baseline_trial", "baseline_trials", "benchmark_record", "fail_reason",
+                "is_surplus", "latest_holdout", "race_blocks", "runs_frame", "stored_fingerprint",
+                "stored_holdout", "stored_pick", "stored_provenance", "stored_spec",
+                "trial_params", "trial_with_params", "wall_time", "write_benchmark_record",
+                "write_holdout"),
+    "_rdb": ("BulkRDBStorage", "SamplerRows", "ahead_of"),
+}
+
+__all__ = [
+    "DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
+    "reap_dead_trials", "run_file", "worker_id", "StudyNotFound", "feasible", "list_studies",
+    "load", "metric_names", "summary", "schema", "NotAGwTuneStudy", "Pick", "aggregates",
+    "baseline_name", "baseline_trial", "baseline_trials", "benchmark_record", "fail_reason",
+    "is_surplus", "latest_holdout", "race_blocks", "runs_frame", "stored_fingerprint",
+    "stored_holdout", "stored_pick", "stored_provenance", "stored_spec", "trial_params",
+    "trial_with_params", "wall_time", "write_benchmark_record", "write_holdout", "BulkRDBStorage",
+    "SamplerRows", "ahead_of"
+]
+
+__getattr__, __dir__ = lazy_exports(__name__, _PUBLIC, globals())
+
+if TYPE_CHECKING:
+    from tuning.storages import _schema as schema
+    from tuning.storages._inspect import (
+        StudyNotFound,
+        feasible,
+        list_studies,
+        load,
+        metric_names,
+        summary,
+    )
+    from tuning.storages._rdb import BulkRDBStorage, SamplerRows, ahead_of
+    from tuning.storages._schema import (
+        NotAGwTuneStudy,
+        Pick,
+        aggregates,
+        baseline_name,
+        baseline_trial,
+        baseline_trials,
+        benchmark_record,
+        fail_reason,
+        is_surplus,
+        latest_holdout,
+        race_blocks,
+        runs_frame,
+        stored_fingerprint,
+        stored_holdout,
+        stored_pick,
+        stored_provenance,
+        stored_spec,
+        trial_params,
+        trial_with_params,
+        wall_time,
+        write_benchmark_record,
+        write_holdout,
+    )
+    from tuning.storages._storage import (
+        DEFAULT_STORAGE,
+        MAX_RETRIES,
+        connection_lost,
+        describe,
+        open_storage,
+        reap_dead_trials,
+        run_file,
+        worker_id,
+    )
