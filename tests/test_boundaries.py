@@ -1,6 +1,7 @@
 """Package boundaries: each package is used through its `__init__` (`__all__`), never through
 another package's `_private` module, and the layers agent → tuning → reports → tracking → gw_tune
-point one way. Tests may reach into private modules; the packages may not."""
+point one way. Inside tuning the same holds for its subpackages, spec → storages → samplers →
+search → pick. Tests may reach into private modules; the packages may not."""
 
 from __future__ import annotations
 
@@ -15,6 +16,10 @@ LAYERS = ("agent", "tuning", "reports", "tracking", "gw_tune")
 """Lowest first: a package may import only those before it (and itself)."""
 SCRIPTS = "benchmarks"
 """Outside the layers: may use every package, through its public API."""
+SUBPACKAGES = ("spec", "storages", "samplers", "search", "pick")
+"""tuning's, lowest first: each may import only those before it, through their `__init__`."""
+SHARED = ("tuning._lazy",)
+"""tuning's own helpers that every subpackage may use."""
 
 
 def imports(source: str) -> list[tuple[int, str, list[str]]]:
@@ -29,7 +34,10 @@ def imports(source: str) -> list[tuple[int, str, list[str]]]:
 
 
 def violations(package: str, where: str, source: str) -> list[str]:
-    """What an import in `source` (a module of `package`) does wrong at the boundaries."""
+    """What an import in `source` (a module of `package`, or of `tuning.SUB`) does wrong at the
+    boundaries."""
+    if package.startswith("tuning."):
+        return subpackage_violations(package.split(".")[1], where, source)
     bad = []
     for line, module, names in imports(source):
         top, *rest = module.split(".")
@@ -49,15 +57,79 @@ def violations(package: str, where: str, source: str) -> list[str]:
     return bad
 
 
+def subpackage_violations(sub: str, where: str, source: str) -> list[str]:
+    """What an import in a module of `tuning.<sub>` does wrong: tuning's public API from inside
+    it, another subpackage's private module, a name outside its `__all__`, or one above it."""
+    bad = []
+    for line, module, names in imports(source):
+        top, *rest = module.split(".")
+        if top != "tuning" or module in SHARED or (rest and rest[0] == sub):
+            continue
+        at = f"{where}:{line}"
+        if not rest:
+            bad.append(f"{at}: tuning.{sub} imports tuning's public API; use the subpackage "
+                       f"that holds the name")
+            continue
+        other = rest[0]
+        if other not in SUBPACKAGES:
+            bad.append(f"{at}: imports {module}, in no subpackage of tuning")
+            continue
+        if SUBPACKAGES.index(other) > SUBPACKAGES.index(sub):
+            bad.append(f"{at}: tuning.{sub} imports tuning.{other}, a subpackage above it")
+        if len(rest) > 1:
+            bad.append(f"{at}: imports the private module {module}; use `from tuning.{other} "
+                       f"import …`")
+        public = set(importlib.import_module(f"tuning.{other}").__all__)
+        for name in names:
+            if name not in public:
+                bad.append(f"{at}: `{name}` is not in tuning.{other}.__all__")
+    return bad
+
+
+def owner(path: Path) -> str:
+    """The package a module belongs to at the boundaries: `tuning.SUB` inside a subpackage."""
+    parts = path.relative_to(ROOT).parts
+    if parts[0] == "tuning" and len(parts) > 2:
+        return f"tuning.{parts[1]}"
+    return parts[0]
+
+
 def test_packages_use_each_other_only_through_their_public_api():
     bad = []
     for package in (*LAYERS, SCRIPTS):
         for path in sorted((ROOT / package).rglob("*.py")):
-            bad += violations(package, str(path.relative_to(ROOT)), path.read_text())
+            bad += violations(owner(path), str(path.relative_to(ROOT)), path.read_text())
     assert not bad, "\n".join(bad)
 
 
-@pytest.mark.parametrize("package", LAYERS)
+def test_tuning_is_its_subpackages():
+    """Every module of tuning but its `__init__` and shared helpers lives in a subpackage."""
+    loose = {p.stem for p in (ROOT / "tuning").glob("*.py")} - {"__init__"}
+    assert loose == {name.split(".")[1] for name in SHARED}
+    assert {p.name for p in (ROOT / "tuning").iterdir() if (p / "__init__.py").is_file()} == \
+        set(SUBPACKAGES)
+
+
+@pytest.mark.parametrize("source, problem", [
+    ("from tuning.storages._schema import ATTR_FAIL", "private module tuning.storages._schema"),
+    ("import tuning.storages._rdb", "private module tuning.storages._rdb"),
+    ("from tuning.storages import ATTR_FAIL", "`ATTR_FAIL` is not in tuning.storages.__all__"),
+    ("from tuning.pick import choose", "a subpackage above it"),
+    ("from tuning import StudySpec", "tuning's public API"),
+])
+def test_the_check_finds_each_kind_of_violation_inside_tuning(source, problem):
+    found = violations("tuning.search", "x.py", source)
+    assert any(problem in line for line in found), found
+
+
+def test_the_check_allows_lower_subpackages_and_own_modules():
+    source = ("from tuning.spec import StudySpec\nfrom tuning.storages import schema\n"
+              "from tuning.search._objective import evaluate\n"
+              "from tuning._lazy import lazy_exports")
+    assert violations("tuning.search", "x.py", source) == []
+
+
+@pytest.mark.parametrize("package", [*LAYERS, *(f"tuning.{sub}" for sub in SUBPACKAGES)])
 def test_every_public_name_exists(package):
     module = importlib.import_module(package)
     exported = module.__all__
