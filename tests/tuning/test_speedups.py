@@ -25,8 +25,8 @@ from optuna.trial import FrozenTrial, TrialState
 
 from tuning.samplers import _parzen, _tpe
 from tuning.samplers._tpe import TPESampler, nondomination_rank
-from tuning.search._search import _StudyRows
 from tuning.storages._rdb import BulkRDBStorage, SamplerRows, ahead_of
+from tuning.storages._trials import RDBTrialStore, TrialStore
 
 
 def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) -> list[dict]:
@@ -332,11 +332,11 @@ def test_sampler_rows_take_this_process_trials_from_what_it_wrote(rdb_url):
 @pytest.mark.parametrize("reads", ["light", "optuna's"])
 def test_a_trial_is_completed_only_within_the_count(reads, rdb_url):
     """Trials ahead: complete, or RUNNING with values (another host's near the count); the
-    search's light rows and Optuna's reads (`_StudyRows`, the journal's) agree."""
+    search loop's two stores, on light rows and on Optuna's reads (the journal's), agree."""
     bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
     study = _study(bulk)
-    rows = SamplerRows(bulk, study, omit=("result",)) if reads == "light" else _StudyRows(
-        optuna.load_study(study_name=bulk.get_study_name_from_id(study), storage=rdb_url))
+    loaded = optuna.load_study(study_name=bulk.get_study_name_from_id(study), storage=bulk)
+    rows = RDBTrialStore(loaded, bulk) if reads == "light" else TrialStore(loaded)
     pending = copy.copy(TEMPLATES[0])
     pending.state, pending.datetime_complete = TrialState.RUNNING, None
     try:

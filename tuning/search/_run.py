@@ -24,7 +24,14 @@ from tuning.search._processes import STOP_SIGNALS, signals_held
 from tuning.search._provenance import provenance
 from tuning.search._search import search
 from tuning.spec import ConfigError, SamplerSpec, StudySpec
-from tuning.storages import describe, open_storage, reap_dead_trials, schema, worker_id
+from tuning.storages import (
+    describe,
+    open_storage,
+    reap_dead_trials,
+    schema,
+    trial_store,
+    worker_id,
+)
 
 
 class StudyMismatch(ConfigError):
@@ -229,7 +236,8 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
         gc.freeze()
         with _graceful_interrupt(stop, log):
             searched = search(
-                spec, study, build_sampler(spec.sampler, seed, spec), target=trials,
+                spec, trial_store(study, storage), build_sampler(spec.sampler, seed, spec),
+                target=trials,
                 workers=workers, stop=stop, log=log, session=session_key,
                 on_evaluators=record_evaluators,
                 progress=(lambda: progress(study, start, before)) if progress else lambda: None,

@@ -28,28 +28,17 @@ import multiprocessing
 import os
 import signal
 import time
-import warnings
 from collections.abc import Callable
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
 import optuna
-from optuna.storages import BaseStorage
-from optuna.storages._heartbeat import BaseHeartbeat
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning.search._objective import aim_values, constraint_value, evaluate, suggest
 from tuning.search._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning.spec import StudySpec
-from tuning.storages import (
-    MAX_RETRIES,
-    BulkRDBStorage,
-    SamplerRows,
-    ahead_of,
-    run_file,
-    schema,
-    worker_id,
-)
+from tuning.storages import MAX_RETRIES, TrialStore, schema, set_trial_id, trial_id, worker_id
 
 SYNC_INTERVAL = 1.0
 """Seconds between reads of the storage for other processes' trials (and enqueued ones)."""
@@ -244,14 +233,16 @@ class _Ticket:
 
 
 class Search:
-    """The stored study, its in-memory shadow and the sampler that works on the shadow."""
+    """The stored study (through its `TrialStore`), its in-memory shadow and the sampler that
+    works on the shadow."""
 
-    def __init__(self, spec: StudySpec, study: optuna.Study,
+    def __init__(self, spec: StudySpec, store: TrialStore,
                  sampler: optuna.samplers.BaseSampler, session: str = "") -> None:
-        self.spec, self.study, self.session = spec, study, session
-        self.storage: BaseStorage = study._storage  # noqa: SLF001 — one write per trial
-        self.rows = _sampler_rows(study)
-        self.shadow = optuna.create_study(directions=study.directions, sampler=sampler)
+        self.spec, self.store, self.session = spec, store, session
+        self.shadow_storage = optuna.storages.InMemoryStorage()
+        self.shadow = optuna.create_study(storage=self.shadow_storage, sampler=sampler,
+                                          directions=store.study.directions)
+        self.shadow_id = self.shadow_storage.get_study_id_from_name(self.shadow.study_name)
         self.known: set[int] = set()
         """Stored trial ids the shadow holds (its own finished trials among them)."""
         self.complete = 0
@@ -268,7 +259,7 @@ class Search:
         self.overhead_cpu = 0.0
         """This process's CPU time in those overheads, all trials (the rest of their wall time
         it waited: for a core, for the storage's lock or its round trips)."""
-        attrs = study.user_attrs
+        attrs = store.user_attrs()
         self.ended_before = {k for k in schema.session_keys(attrs) if k != session
                              and isinstance(attrs[k], dict) and attrs[k].get(schema.SESSION_ENDED)}
         """Other sessions that had ended when this one started: they store nothing more."""
@@ -279,16 +270,16 @@ class Search:
         sessions'); at most every `SYNC_INTERVAL` seconds unless forced."""
         if not force and time.monotonic() - self.synced_at < SYNC_INTERVAL:
             return
-        trials = self.rows.read()
+        trials = self.store.read()
         others = 0
         for t in trials:
-            if t.state in FINISHED and t._trial_id not in self.known:  # noqa: SLF001
+            if t.state in FINISHED and trial_id(t) not in self.known:
                 others += t.state == TrialState.COMPLETE and self.synced_at > -math.inf
-                self.known.add(t._trial_id)  # noqa: SLF001
+                self.known.add(trial_id(t))
                 # Not `add_trial`: it refuses a baseline's value outside the searched range,
                 # which Optuna stores (with a warning) when such a baseline is enqueued.
-                self.shadow._storage.create_new_trial(self.shadow._study_id,  # noqa: SLF001
-                                                      template_trial=schema.sampler_view(t))
+                self.shadow_storage.create_new_trial(self.shadow_id,
+                                                     template_trial=schema.sampler_view(t))
         self.complete = sum(t.state == TrialState.COMPLETE for t in trials)
         self.waiting = sum(t.state == TrialState.WAITING for t in trials)
         self.others_pace = max(self.others_pace, others)
@@ -309,7 +300,7 @@ class Search:
         ones, a session that opened after the read, or ended before it with a trial this
         process had not synced, went unseen: two hosts started together overshot the count.)"""
         if not self._others_open:
-            attrs = self.study.user_attrs
+            attrs = self.store.user_attrs()
             self._others_open = any(k != self.session and k not in self.ended_before
                                     for k in schema.session_keys(attrs))
         return self._others_open
@@ -317,14 +308,14 @@ class Search:
     def ask(self, job: int) -> _Ticket:
         """The next trial: an enqueued one claimed from the storage if there is one, else the
         sampler's."""
-        claimed = self.study._pop_waiting_trial_id() if self.waiting else None  # noqa: SLF001
+        claimed = self.store.claim_waiting() if self.waiting else None
         if claimed is None:
             self.waiting = 0
             trial = self.shadow.ask()
         else:
-            stored = self.storage.get_trial(claimed)
-            schema.write_trial_attrs(self.storage, claimed, {schema.ATTR_WORKER: worker_id()})
-            _heartbeat(self.storage, [claimed])
+            stored = self.store.get_trial(claimed)
+            self.store.write_attrs(claimed, {schema.ATTR_WORKER: worker_id()})
+            self.store.heartbeat([claimed])
             self.shadow.enqueue_trial(stored.system_attrs.get("fixed_params", stored.params),
                                       user_attrs=stored.user_attrs)
             trial = self.shadow.ask()
@@ -362,17 +353,11 @@ class Search:
         if ticket.claimed is not None:
             self._finish_claimed(ticket.claimed, stored, target if near else None)
         elif stored.state != TrialState.COMPLETE or not near:
-            stored._trial_id = self.storage.create_new_trial(  # noqa: SLF001
-                self.study._study_id, template_trial=stored)  # noqa: SLF001
-            self.rows.wrote(stored)
+            self.store.write(stored)
         else:
-            pending = copy.copy(stored)
-            pending.state = TrialState.RUNNING
-            pending.datetime_complete = None
-            stored._trial_id = self.storage.create_new_trial(  # noqa: SLF001
-                self.study._study_id, template_trial=pending)  # noqa: SLF001
+            self.store.write(stored, running=True)
             self._complete_within(stored, target)
-        self.known.add(stored._trial_id)  # noqa: SLF001
+        self.known.add(trial_id(stored))
         return stored
 
     def margin(self) -> int:
@@ -382,34 +367,33 @@ class Search:
 
     def _complete_within(self, stored: FrozenTrial, target: int) -> None:
         """Complete the RUNNING trial `stored` if it is within the study's count, else fail it."""
-        trial_id = stored._trial_id  # noqa: SLF001
-        number = self.storage.get_trial_number_from_id(trial_id)
+        stored_as = trial_id(stored)
+        number = self.store.number(stored_as)
         stored.number = number
-        done, self.complete = self.rows.complete_within(trial_id, number, target)
+        done, self.complete = self.store.complete_within(stored_as, number, target)
         if done:  # the loop adds it to the count
             return
-        schema.write_trial_attrs(self.storage, trial_id, {schema.ATTR_FAIL: schema.SURPLUS})
-        self.storage.set_trial_state_values(trial_id, TrialState.FAIL)
+        self.store.write_attrs(stored_as, {schema.ATTR_FAIL: schema.SURPLUS})
+        self.store.set_state(stored_as, TrialState.FAIL)
         stored.state = TrialState.FAIL
         stored.user_attrs = {**stored.user_attrs, schema.ATTR_FAIL: schema.SURPLUS}
 
-    def _finish_claimed(self, trial_id: int, stored: FrozenTrial, target: int | None) -> None:
+    def _finish_claimed(self, claimed: int, stored: FrozenTrial, target: int | None) -> None:
         """An enqueued trial, claimed in the storage: its writes one by one (a few per study);
         with `target`, completed only within the study's count."""
-        stored._trial_id = trial_id  # noqa: SLF001
+        set_trial_id(stored, claimed)
         for name, value in stored.params.items():
-            dist = stored.distributions[name]
-            self.storage.set_trial_param(trial_id, name, dist.to_internal_repr(value), dist)
-        schema.write_trial_attrs(self.storage, trial_id, stored.user_attrs)
+            self.store.write_param(claimed, name, value, stored.distributions[name])
+        self.store.write_attrs(claimed, stored.user_attrs)
         for key, value in stored.system_attrs.items():
             if key.startswith("constraints"):
-                self.storage.set_trial_system_attr(trial_id, key, value)
+                self.store.write_system_attr(claimed, key, value)
         try:
             if stored.state == TrialState.COMPLETE and target is not None:
-                self.storage.set_trial_state_values(trial_id, TrialState.RUNNING, stored.values)
+                self.store.set_state(claimed, TrialState.RUNNING, stored.values)
                 self._complete_within(stored, target)
             else:
-                self.storage.set_trial_state_values(trial_id, stored.state, stored.values)
+                self.store.set_state(claimed, stored.state, stored.values)
         except optuna.exceptions.UpdateFinishedTrialError:
             stored.state = TrialState.FAIL  # judged dead by another process; its retry is queued
 
@@ -419,64 +403,19 @@ class Search:
         self.shadow.tell(ticket.trial, state=TrialState.FAIL)
         if ticket.claimed is None:
             return
-        stored = self.storage.get_trial(ticket.claimed)
-        schema.write_trial_attrs(self.storage, ticket.claimed, {schema.ATTR_FAIL: reason})
+        stored = self.store.get_trial(ticket.claimed)
+        self.store.write_attrs(ticket.claimed, {schema.ATTR_FAIL: reason})
         try:
-            self.storage.set_trial_state_values(ticket.claimed, TrialState.FAIL)
+            self.store.set_state(ticket.claimed, TrialState.FAIL)
         except optuna.exceptions.UpdateFinishedTrialError:
             return
         if again and schema.retries(stored) < MAX_RETRIES:
-            self.study.enqueue_trial(ticket.values, user_attrs=schema.retry_attrs(stored))
-
-
-class _StudyRows:
-    """The stored study's trials through Optuna's reads (the journal's: from memory)."""
-
-    def __init__(self, study: optuna.Study) -> None:
-        self.study = study
-
-    def wrote(self, trial: FrozenTrial) -> None:
-        """Optuna's storages keep what they wrote."""
-
-    def read(self) -> list[FrozenTrial]:
-        return self.study.get_trials(deepcopy=False)
-
-    def complete_within(self, trial_id: int, number: int, target: int) -> tuple[bool, int]:
-        """`SamplerRows.complete_within` from Optuna's reads and writes."""
-        ahead, complete = ahead_of(self.read(), number)
-        if ahead < target:  # its values are stored already (others count it by them)
-            self.study._storage.set_trial_state_values(trial_id, TrialState.COMPLETE)  # noqa: SLF001
-        return ahead < target, complete
-
-
-def _sampler_rows(study: optuna.Study) -> _StudyRows | SamplerRows:
-    """The reads of the study's trials the search makes every second: on an RDB storage its
-    own light ones (no per-run metrics, not back what it wrote), else Optuna's."""
-    backend = getattr(study._storage, "_backend", study._storage)  # noqa: SLF001 — the cache's
-    if isinstance(backend, BulkRDBStorage):
-        return SamplerRows(backend, study._study_id, omit=schema.RESULT_ATTRS)  # noqa: SLF001
-    return _StudyRows(study)
-
-
-def _heartbeat(storage: BaseStorage, trial_ids: list[int]) -> None:
-    """Optuna's heartbeat for the claimed trials in flight (RDB storages with one), so a dead
-    host's claimed trial is failed and retried by the others."""
-    if isinstance(storage, BaseHeartbeat) and storage.get_heartbeat_interval() is not None:
-        for trial_id in trial_ids:
-            storage.record_heartbeat(trial_id)
-
-
-def _fail_stale(study: optuna.Study, storage: BaseStorage) -> None:
-    """Optuna's own recovery of trials whose heartbeat stopped (other hosts' claimed trials)."""
-    if isinstance(storage, BaseHeartbeat) and storage.get_heartbeat_interval() is not None:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            optuna.storages.fail_stale_trials(study)
+            self.store.enqueue(ticket.values, schema.retry_attrs(stored))
 
 
 # ----------------------------------------------------------------------------- the loop
 
-def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSampler, *,
+def search(spec: StudySpec, store: TrialStore, sampler: optuna.samplers.BaseSampler, *,
            target: int, workers: int, stop: Any, log: Callable[[str], None], session: str = "",
            on_evaluators: Callable[[list[str]], None] = lambda _: None,
            progress: Callable[[], None] = lambda: None,
@@ -485,7 +424,7 @@ def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSa
     `MAX_FAILURES` trials fail in a row; returns the search, its overheads measured
     (`Search.overheads`, `Search.samplings`, `Search.overhead_cpu`). `on_trial` sees each trial
     as stored, within the overhead (experiment tracking: it must return at once)."""
-    state = Search(spec, study, sampler, session)
+    state = Search(spec, store, sampler, session)
     flight: collections.deque[_Ticket] = collections.deque()
     try:
         _loop(state, flight, target=target, workers=workers, stop=stop, log=log,
@@ -500,9 +439,9 @@ def search(spec: StudySpec, study: optuna.Study, sampler: optuna.samplers.BaseSa
 def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, workers: int,
           stop: Any, log: Callable[[str], None], on_evaluators: Callable[[list[str]], None],
           progress: Callable[[], None], on_trial: Callable[[FrozenTrial], None]) -> None:
-    spec, study = state.spec, state.study
+    spec = state.spec
     depth = 1 if workers == 1 else 2 * workers
-    runs = run_file(state.storage)
+    runs = state.store.run_file()
     if runs is not None:
         runs.ensure()  # its id known before the evaluators fork
     with _evaluators(spec, workers, runs.store if runs is not None else None) as pool:
@@ -514,8 +453,8 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             state.sync()
             if time.monotonic() - beat > 1.0:
                 beat = time.monotonic()
-                _heartbeat(state.storage, [t.claimed for t in flight if t.claimed is not None])
-                _fail_stale(study, state.storage)
+                state.store.heartbeat([t.claimed for t in flight if t.claimed is not None])
+                state.store.fail_stale()
             while (not stop.is_set() and streak < MAX_FAILURES and len(flight) < depth
                    and state.complete + len(flight) < target):
                 asked = time.perf_counter()

@@ -5,6 +5,8 @@
 - `_journal`: the journal file guarded against torn and damaged writes; `_runfile`: the per-run
   columns kept in a file beside it.
 - `_rdb`: the RDB storage with one write per finished trial and light reads for the sampler.
+- `_trials`: the stored study as the search loop uses it (`trial_store`): the sampler's reads,
+  one write per finished trial, completing within the count, claims and heartbeats.
 - `_schema` (exported as `schema`): every user attr a stored study holds, written and read only
   there; `_columns`: the per-run columns packed.
 - `_inspect`: reading stored studies (`list_studies`, `load`, `summary`).
@@ -28,7 +30,7 @@ _PUBLIC = {
                 "stored_holdout", "stored_pick", "stored_provenance", "stored_spec",
                 "trial_params", "trial_with_params", "wall_time", "write_benchmark_record",
                 "write_holdout"),
-    "_rdb": ("BulkRDBStorage", "SamplerRows", "ahead_of"),
+    "_trials": ("RDBTrialStore", "TrialStore", "set_trial_id", "trial_id", "trial_store"),
 }
 
 __all__ = [
@@ -38,8 +40,8 @@ __all__ = [
     "baseline_name", "baseline_trial", "baseline_trials", "benchmark_record", "fail_reason",
     "is_surplus", "latest_holdout", "race_blocks", "runs_frame", "stored_fingerprint",
     "stored_holdout", "stored_pick", "stored_provenance", "stored_spec", "trial_params",
-    "trial_with_params", "wall_time", "write_benchmark_record", "write_holdout", "BulkRDBStorage",
-    "SamplerRows", "ahead_of"
+    "trial_with_params", "wall_time", "write_benchmark_record", "write_holdout", "RDBTrialStore",
+    "TrialStore", "set_trial_id", "trial_id", "trial_store",
 ]
 
 __getattr__, __dir__ = lazy_exports(__name__, _PUBLIC, globals())
@@ -54,7 +56,6 @@ if TYPE_CHECKING:
         metric_names,
         summary,
     )
-    from tuning.storages._rdb import BulkRDBStorage, SamplerRows, ahead_of
     from tuning.storages._schema import (
         NotAGwTuneStudy,
         Pick,
@@ -88,4 +89,11 @@ if TYPE_CHECKING:
         reap_dead_trials,
         run_file,
         worker_id,
+    )
+    from tuning.storages._trials import (
+        RDBTrialStore,
+        TrialStore,
+        set_trial_id,
+        trial_id,
+        trial_store,
     )
