@@ -132,8 +132,8 @@ def _benchmark(args: argparse.Namespace) -> int:
     import sys
     import time
 
-    from reports import analyse_benchmark, load_benchmark, run_benchmark, write_benchmark
-    from tuning import describe
+    from reports import analyse_benchmark, benchmark_held_out, write_benchmark
+    from tuning import describe, load_benchmark, run_benchmark
 
     if args.study:
         raise usage_error("--benchmark runs its own studies: give --study or --benchmark, not both")
@@ -148,7 +148,8 @@ def _benchmark(args: argparse.Namespace) -> int:
         f"{where}")
     start = time.perf_counter()
     try:
-        found = run_benchmark(bench, url, log=lambda m: log(args, m))
+        found = run_benchmark(bench, url, held_out=benchmark_held_out,
+                              log=lambda m: log(args, m))
     except KeyboardInterrupt:
         print("Error: interrupted; what finished is stored: run the same command to continue",
               file=sys.stderr)

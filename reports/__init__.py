@@ -9,7 +9,8 @@ from reports._ablation import Ablation, ablate, check_variants
 from reports._ablation_page import display_table as ablation_table
 from reports._ablation_page import write_ablation
 from reports._benchmark import analyse as analyse_benchmark
-from reports._benchmark import load_benchmark, run_benchmark, write_benchmark
+from reports._benchmark import held_out as benchmark_held_out
+from reports._benchmark import write_benchmark
 from reports._compare import Entry as CompareEntry
 from reports._compare import compare, write_comparison
 from reports._compare import labels as comparison_labels
@@ -20,8 +21,7 @@ from reports._tables import PAPER_COLUMNS, paper_table
 from reports._validate import DEFAULT_DRAWS, Validation, check_draws, held_out_test, validate
 
 __all__ = ["DEFAULT_DRAWS", "PAPER_COLUMNS", "Ablation", "CompareEntry", "RefusedOutput", "Report",
-           "Validation", "ablate", "ablation_table", "analyse_benchmark", "check_draws",
-           "check_variants", "compare", "comparison_labels", "export_document", "held_out_test",
-           "load_benchmark", "paper_table", "published_table", "run_benchmark", "validate",
-           "write_ablation", "write_benchmark",
-           "write_comparison", "write_export", "write_report"]
+           "Validation", "ablate", "ablation_table", "analyse_benchmark", "benchmark_held_out",
+           "check_draws", "check_variants", "compare", "comparison_labels", "export_document",
+           "held_out_test", "paper_table", "published_table", "validate", "write_ablation",
+           "write_benchmark", "write_comparison", "write_export", "write_report"]

@@ -22,8 +22,9 @@ from tuning._lazy import lazy_exports
 
 _PUBLIC = {
     "spec": ("CONFIRM_FIRST_DRAW", "DEATH_AGGREGATES", "HOLDOUT_FIRST_DRAW", "SAMPLERS",
-             "ConfigError", "SelectionSpec", "StudySpec", "check_options", "hide_password",
-             "hide_passwords", "load_study", "mask_uri", "parse_study", "resolve_study_path"),
+             "BenchmarkSpec", "ConfigError", "SelectionSpec", "StudySpec", "check_options",
+             "hide_password", "hide_passwords", "load_benchmark", "load_study", "mask_uri",
+             "parse_study", "resolve_study_path"),
     "storages": ("DEFAULT_STORAGE", "NotAGwTuneStudy", "Pick", "StudyNotFound", "aggregates",
                  "baseline_name", "baseline_trial", "baseline_trials", "benchmark_record",
                  "connection_lost", "describe", "fail_reason", "feasible", "latest_holdout",
@@ -31,19 +32,20 @@ _PUBLIC = {
                  "stored_fingerprint", "stored_holdout", "stored_pick", "stored_provenance",
                  "stored_spec", "summary", "trial_params", "trial_with_params", "wall_time",
                  "write_benchmark_record", "write_holdout"),
-    "search": ("Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler",
+    "samplers": ("build_sampler",),
+    "search": ("Progress", "RunSummary", "StudyMismatch", "aggregate",
                "die_with_parent", "ending_pool", "evaluate", "holm", "holm_adjusted", "paired",
                "prepare_study", "rate_bounds", "rate_interval", "resolve_workers", "run_study",
                "signals_held", "trial_target"),
     "pick": ("NoFeasibleTrial", "NothingToConfirm", "Race", "choice_text", "choose", "load_race",
-             "race_table", "rule_text", "run_race"),
+             "race_table", "rule_text", "run_benchmark", "run_race"),
 }
 
 __all__ = [
     # study files
     "CONFIRM_FIRST_DRAW", "DEATH_AGGREGATES", "HOLDOUT_FIRST_DRAW", "SAMPLERS", "ConfigError",
     "SelectionSpec", "StudySpec", "check_options", "load_study", "mask_uri", "parse_study",
-    "resolve_study_path",
+    "resolve_study_path", "BenchmarkSpec", "load_benchmark",
     # running
     "Progress", "RunSummary", "StudyMismatch", "aggregate", "build_sampler", "die_with_parent",
     "ending_pool", "evaluate", "prepare_study", "resolve_workers", "run_study", "signals_held",
@@ -51,6 +53,8 @@ __all__ = [
     # the pick: the confirmation race and the fallback rule
     "NoFeasibleTrial", "NothingToConfirm", "Pick", "Race", "choice_text", "choose", "load_race",
     "race_table", "rule_text", "run_race",
+    # the tuner benchmark (its file, in study files; its run, in the pick)
+    "run_benchmark",
     # storages and stored studies
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
     "baseline_trial", "baseline_trials", "benchmark_record", "connection_lost", "describe",
@@ -75,14 +79,15 @@ if TYPE_CHECKING:
         load_race,
         race_table,
         rule_text,
+        run_benchmark,
         run_race,
     )
+    from tuning.samplers import build_sampler
     from tuning.search import (
         Progress,
         RunSummary,
         StudyMismatch,
         aggregate,
-        build_sampler,
         die_with_parent,
         ending_pool,
         evaluate,
@@ -102,12 +107,14 @@ if TYPE_CHECKING:
         DEATH_AGGREGATES,
         HOLDOUT_FIRST_DRAW,
         SAMPLERS,
+        BenchmarkSpec,
         ConfigError,
         SelectionSpec,
         StudySpec,
         check_options,
         hide_password,
         hide_passwords,
+        load_benchmark,
         load_study,
         mask_uri,
         parse_study,

@@ -15,7 +15,6 @@ import yaml
 from scipy import stats
 
 from gw_tune.cli import main
-from reports._benchmark import KEYS, load_benchmark
 from reports._validate import validate
 from tests.conftest import one_line_error
 from tests.reports.test_browser import (  # noqa: F401 — fixtures
@@ -24,7 +23,8 @@ from tests.reports.test_browser import (  # noqa: F401 — fixtures
     page_images,
     png_pixels_vary,
 )
-from tuning import load, load_study, open_storage, stored_spec, trial_params
+from tuning import load, load_benchmark, load_study, open_storage, stored_spec, trial_params
+from tuning.spec._benchmark import KEYS
 from tuning.spec._spec import shipped_studies
 from tuning.storages._schema import benchmark_key as attr_key
 

@@ -15,8 +15,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import multiprocessing
-import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -27,14 +25,12 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import METRICS, Params, prepare_environments, run_suite, usable_cores, warm_up
 from tuning.search import (
     Paired,
-    die_with_parent,
-    ending_pool,
+    forked_map,
     holm,
     mean_bounds,
     over_limit_p,
     paired,
     rate_bounds,
-    signals_held,
 )
 from tuning.spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfigError, ConfirmSpec, StudySpec
 from tuning.storages import Pick, race_blocks, runs_frame, schema, stored_pick, trial_params
@@ -458,18 +454,9 @@ def _block_runs(job: tuple[StudySpec, Params, int, int]) -> dict[str, list[Any]]
 
 
 def _map(func: Callable[[Any], Any], jobs: list[Any]) -> list[Any]:
-    """`func` over `jobs` on every core: forked processes share the built environments
-    copy-on-write; results come back in the jobs' order, so the race stays deterministic."""
-    cores = usable_cores()
-    if cores < 2 or len(jobs) < 2:
-        return [func(job) for job in jobs]
+    """`func` over `jobs` on every core, the results in the jobs' order (`forked_map`)."""
     warm_up()  # load the compiled kernel once here, not once per forked runner and block
-    context = multiprocessing.get_context("fork")
-    with signals_held():
-        pool = context.Pool(min(cores, len(jobs)), initializer=die_with_parent,
-                            initargs=(os.getpid(),))
-    with ending_pool(pool):
-        return pool.map(func, jobs, chunksize=1)
+    return forked_map(func, jobs, cores=usable_cores())
 
 
 def _log_block(race: Race, log: Callable[[str], None]) -> None:

@@ -1,15 +1,20 @@
 """Forked helper processes: which signals the parent alone handles, forking without losing
-them, and dying with the parent."""
+them, dying with the parent, and a map over forked processes (the race's blocks, the
+benchmark's searches)."""
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import multiprocessing
 import os
 import signal
 import threading
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, TypeVar
+
+Job = TypeVar("Job")
+Result = TypeVar("Result")
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 """Ctrl-C, and what `kill`, `timeout` and systemd send: both stop a study the same way."""
@@ -68,6 +73,41 @@ def ending_pool(pool: Any) -> Iterator[Any]:
         raise
     pool.close()
     pool.join()
+
+
+def forked_map(func: Callable[[Job], Result], jobs: Sequence[Job], *, cores: int,
+               done: Callable[[Result], None] = lambda _: None) -> list[Result]:
+    """`func` over `jobs` in up to `cores` forked processes, which share what this process built
+    (environments, the compiled kernel) copy-on-write; the results in the jobs' order, so the
+    caller stays deterministic, and each one to `done` as it arrives. The children ignore Ctrl-C
+    (this process stops the pool) and die with it. With one core or one job: here, in order."""
+    if cores < 2 or len(jobs) < 2:
+        results = []
+        for job in jobs:
+            results.append(func(job))
+            done(results[-1])
+        return results
+    context = multiprocessing.get_context("fork")
+    with signals_held():
+        pool = context.Pool(min(cores, len(jobs)), initializer=_forked_child,
+                            initargs=(os.getpid(),))
+    arrived: dict[int, Result] = {}
+    with ending_pool(pool):
+        for i, result in pool.imap_unordered(_numbered, [(func, i, job)
+                                                         for i, job in enumerate(jobs)]):
+            arrived[i] = result
+            done(result)
+    return [arrived[i] for i in range(len(jobs))]
+
+
+def _numbered(task: tuple[Callable[[Any], Any], int, Any]) -> tuple[int, Any]:
+    func, i, job = task
+    return i, func(job)
+
+
+def _forked_child(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops the pool on Ctrl-C
+    die_with_parent(parent)
 
 
 def _restore(handlers: dict[signal.Signals, Any]) -> None:

@@ -19,11 +19,11 @@ from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
-from tuning.samplers import Handover, TPESampler, gp_sampler, oat_sampler, start_values
+from tuning.samplers import build_sampler, require_torch, start_values
 from tuning.search._processes import STOP_SIGNALS, signals_held
 from tuning.search._provenance import provenance
 from tuning.search._search import search
-from tuning.spec import ConfigError, SamplerSpec, StudySpec
+from tuning.spec import ConfigError, StudySpec
 from tuning.storages import (
     describe,
     open_storage,
@@ -64,39 +64,6 @@ class RunSummary:
         return last_failure(self.study)
 
 
-def build_sampler(spec: SamplerSpec, seed: int,
-                  study: StudySpec | None = None) -> optuna.samplers.BaseSampler:
-    """TPE (multivariate by default), NSGA-II, GP (handing over to TPE at `until`), random or
-    OAT (the paper's procedure, which needs the `study`'s search space), seeded `seed`."""
-    options = dict(spec.options)
-    if spec.name == "oat":
-        if study is None:
-            raise ConfigError("`sampler.name`: oat needs the study's search space")
-        return oat_sampler(study)  # seeded by the study, so a resumed study draws the same
-    try:
-        if spec.name == "tpe":
-            return TPESampler(**{"multivariate": True, **options}, seed=seed)
-        if spec.name == "nsga2":
-            return optuna.samplers.NSGAIISampler(**options, seed=seed)
-        if spec.name == "random":
-            return optuna.samplers.RandomSampler(**options, seed=seed)
-        _require_torch()
-        gp = gp_sampler(options, seed)
-        if spec.until is None:
-            return gp
-        return Handover(gp, TPESampler(multivariate=True, seed=seed), spec.until)
-    except TypeError as exc:
-        raise ConfigError(f"`sampler.options`: {exc}") from None
-
-
-def _require_torch(where: str = "") -> None:
-    try:
-        import torch  # noqa: F401
-    except ImportError:
-        raise ConfigError(f"{where}`sampler.name`: gp needs PyTorch, which is not installed "
-                          "(pip install -e '.[gp]'; or choose tpe or nsga2)") from None
-
-
 def trial_target(spec: StudySpec, trials: int) -> int:
     """The COMPLETE trials a run asked for `trials` aims at: a study that searches nothing needs
     one (every trial would be the same)."""
@@ -109,7 +76,7 @@ def check_run(spec: StudySpec, trials: int, workers: int) -> None:
         raise ConfigError(f"--trials and --workers must be >= 1, got {trials} and {workers}")
     check_workers(workers)
     if spec.sampler.name == "gp":  # its options were checked with the file; it needs PyTorch
-        _require_torch(f"{spec.path}: ")
+        require_torch(f"{spec.path}: ")
 
 
 def session_seed(spec: StudySpec, existing: int, session: int = 0) -> int:

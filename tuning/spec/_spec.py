@@ -308,12 +308,16 @@ class _Checker:
     def fail(self, key: str, rule: str) -> ConfigError:
         return ConfigError(f"{self.source}: `{key}`: {rule}" if key else f"{self.source}: {rule}")
 
-    def mapping(self, value: Any, section: str, *, keys: str | None = None) -> dict[str, Any]:
+    def mapping(self, value: Any, section: str, *, keys: str | None = None,
+                allowed: tuple[str, ...] | None = None) -> dict[str, Any]:
+        """`value` as a mapping of the keys `allowed` (default: the study file's `KEYS` of
+        `section`, or of `keys`); an unknown key is refused with a suggestion."""
         if value is None:
             value = {}
         if not isinstance(value, dict):
             raise self.fail(section, f"must be a mapping, got {type(value).__name__}")
-        allowed = KEYS[section if keys is None else keys]
+        if allowed is None:
+            allowed = KEYS[section if keys is None else keys]
         for key in value:
             if key not in allowed:
                 full = f"{section}.{key}" if section else str(key)

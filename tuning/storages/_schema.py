@@ -19,7 +19,7 @@ Study attrs:
     holdout:<t>:<s>:<n>  the held-out test of trial t on n draws of suite seed s (`reports.
                          _validate.Validation.to_record`: per-draw means, differences, death
                          rates, the sentence and the headline)
-    benchmark:<c>        in a study of a tuner benchmark (`reports._benchmark`): its record at
+    benchmark:<c>        in a study of a tuner benchmark (`pick._benchmark`): its record at
                          checkpoint c (the pick, the race's runs, the held-out test)
 
 Trial attrs:
