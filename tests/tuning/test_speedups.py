@@ -1,7 +1,7 @@
 """The two speed-ups that stand in for Optuna parts: they must behave exactly like those parts.
 
-`tuning._tpe.TPESampler` (with `tuning._parzen`'s numerics) must sample what
-`optuna.samplers.TPESampler` samples, and `tuning._rdb.BulkRDBStorage` must store what
+`tuning.samplers._tpe.TPESampler` (with `tuning.samplers._parzen`'s numerics) must sample what
+`optuna.samplers.TPESampler` samples, and `tuning.storages._rdb.BulkRDBStorage` must store what
 `optuna.storages.RDBStorage` stores. Both override private methods of Optuna 5; these tests are
 what tells a new Optuna release broke them.
 """
@@ -23,10 +23,10 @@ from optuna.study import StudyDirection
 from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
-from tuning import _parzen, _tpe
-from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
-from tuning._search import _StudyRows
-from tuning._tpe import TPESampler, nondomination_rank
+from tuning.samplers import _parzen, _tpe
+from tuning.samplers._tpe import TPESampler, nondomination_rank
+from tuning.storages._rdb import BulkRDBStorage, SamplerRows, ahead_of
+from tuning.storages._trials import RDBTrialStore, TrialStore
 
 
 def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) -> list[dict]:
@@ -332,11 +332,11 @@ def test_sampler_rows_take_this_process_trials_from_what_it_wrote(rdb_url):
 @pytest.mark.parametrize("reads", ["light", "optuna's"])
 def test_a_trial_is_completed_only_within_the_count(reads, rdb_url):
     """Trials ahead: complete, or RUNNING with values (another host's near the count); the
-    search's light rows and Optuna's reads (`_StudyRows`, the journal's) agree."""
+    search loop's two stores, on light rows and on Optuna's reads (the journal's), agree."""
     bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
     study = _study(bulk)
-    rows = SamplerRows(bulk, study, omit=("result",)) if reads == "light" else _StudyRows(
-        optuna.load_study(study_name=bulk.get_study_name_from_id(study), storage=rdb_url))
+    loaded = optuna.load_study(study_name=bulk.get_study_name_from_id(study), storage=bulk)
+    rows = RDBTrialStore(loaded, bulk) if reads == "light" else TrialStore(loaded)
     pending = copy.copy(TEMPLATES[0])
     pending.state, pending.datetime_complete = TrialState.RUNNING, None
     try:
