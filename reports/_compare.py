@@ -23,7 +23,7 @@ from reports import _plots as plots
 from reports._files import OutputDir
 from reports._html import Section, page
 from reports._validate import DEFAULT_DRAWS, Validation, check_validation, held_out_test
-from tuning import StudySpec, choose, feasible, metric_names, stored_pick, trial_params
+from tuning import StudySpec, choose, feasible, metric_names, stored_pick
 
 DPI = 110
 
