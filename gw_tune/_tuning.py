@@ -63,8 +63,9 @@ def _run(args: argparse.Namespace, spec: Any, workers: int, tracker: Any) -> int
         result = run_study(spec, storage_url=args.storage, trials=args.trials, workers=workers,
                            log=lambda m: log(args, m), progress=progress,
                            on_trial=tracker.trial_done if tracker is not None else None)
-    except KeyboardInterrupt:
-        print("Error: interrupted; the study is stored: run the same command to continue",
+    except KeyboardInterrupt as exc:  # its text: the evaluators killed as stuck, if any
+        killed = f"; {exc}" if str(exc) else ""
+        print(f"Error: interrupted{killed}; the study is stored: run the same command to continue",
               file=sys.stderr)
         return 130
     if progress is not None and result.new_complete:

@@ -24,7 +24,7 @@ from tuning._handover import Handover, gp_sampler
 from tuning._oat import oat_sampler, start_values
 from tuning._processes import STOP_SIGNALS, signals_held
 from tuning._provenance import provenance
-from tuning._search import search
+from tuning._search import STOP_WAIT_VAR, search, silence_floor, stop_wait
 from tuning._spec import ConfigError, SamplerSpec, StudySpec
 from tuning._storage import describe, open_storage, reap_dead_trials, worker_id
 from tuning._tpe import TPESampler
@@ -104,6 +104,7 @@ def check_run(spec: StudySpec, trials: int, workers: int) -> None:
     if trials < 1 or workers < 1:
         raise ConfigError(f"--trials and --workers must be >= 1, got {trials} and {workers}")
     check_workers(workers)
+    stop_wait(), silence_floor()  # read again where they are used; wrong ones refused here
     if spec.sampler.name == "gp":  # its options were checked with the file; it needs PyTorch
         _require_torch(f"{spec.path}: ")
 
@@ -220,6 +221,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     overheads: list[float] = []
     samplings: list[float] = []
     overhead_cpu = 0.0
+    killed: list[str] = []
     try:  # from its first record on, the session ends however this process stops, short of SIGKILL
         schema.write_session(study, session_key, session)
         seed = session_seed(spec, existing, session_rank(study.user_attrs, session_key))
@@ -238,7 +240,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                 progress=(lambda: progress(study, start, before)) if progress else lambda: None,
                 on_trial=on_trial or (lambda _: None))
             overheads, samplings = searched.overheads, searched.samplings
-            overhead_cpu = searched.overhead_cpu
+            overhead_cpu, killed = searched.overhead_cpu, searched.killed
     finally:  # other sessions stop counting on this one's trials (see `_search.Search.margin`)
         gc.unfreeze()
         with contextlib.suppress(Exception):
@@ -249,8 +251,8 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                                overhead_cpu_ms_per_trial=1000 * overhead_cpu / n,
                                overhead_ms_last_100=1000 * statistics.fmean(
                                    overheads[-100:] or [0.0]))
-    if stop.is_set():
-        raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
+    if stop.is_set():  # the running trials finished and are stored (or failed: `killed`)
+        raise KeyboardInterrupt("; ".join(killed))
     return dataclasses.replace(_summary(study, done_before, mine, start, trials),
                                overheads=overheads, samplings=samplings)
 
@@ -269,7 +271,8 @@ def _graceful_interrupt(stop: Any, log: Callable[[str], None]) -> Iterator[None]
     def first(signum: int, _frame: object) -> None:
         stop.set()
         log(f"interrupted ({signal.Signals(signum).name}): finishing the running trials "
-            f"(Ctrl-C again to stop at once)")
+            f"(an evaluator silent for {STOP_WAIT_VAR} = {stop_wait():.0f} s is killed; Ctrl-C "
+            f"again to stop at once)")
         for sig in STOP_SIGNALS:
             signal.signal(sig, second)
 

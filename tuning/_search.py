@@ -27,6 +27,7 @@ import math
 import multiprocessing
 import os
 import signal
+import statistics
 import time
 import warnings
 from collections.abc import Callable
@@ -39,10 +40,11 @@ from optuna.storages._heartbeat import BaseHeartbeat
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _schema as schema
+from tuning._journal import warn
 from tuning._objective import aim_values, constraint_value, evaluate, suggest
 from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
-from tuning._spec import StudySpec
+from tuning._spec import ConfigError, StudySpec
 from tuning._storage import MAX_RETRIES, run_file, worker_id
 
 SYNC_INTERVAL = 1.0
@@ -63,6 +65,8 @@ class Outcome:
     wall: float
     worker: str
     error: str | None = None
+    ran: bool = True
+    """False: never started, its evaluator killed first (`Evaluators.result` after a stop)."""
 
 
 Store = Callable[[dict[str, Any]], dict[str, Any]]
@@ -119,16 +123,64 @@ def _ending(exitcode: int | None) -> str:
     return f"exited with status {exitcode}"
 
 
+SILENCE_FLOOR_VAR = "GW_TUNE_SILENCE_FLOOR"
+"""Seconds (default 60): the least silence of an evaluator with work that is warned about."""
+STOP_WAIT_VAR = "GW_TUNE_STOP_WAIT"
+"""Seconds (default 60, within systemd's 90 s before its SIGKILL): after the first stop signal,
+how long an evaluator may send nothing before it is killed as stuck."""
+SILENCE_TRIALS = 10  # the warning's silence, in median trial times (the floor if longer)
+_POLL = 1.0  # seconds between looks at the evaluators' silence while a result is waited for
+
+
+def seconds_from_env(name: str, default: float) -> float:
+    """A positive number of seconds from environment variable `name` (`default` if unset)."""
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return default
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0 or not math.isfinite(value):
+        raise ConfigError(f"{name}={text!r}: must be a positive number of seconds")
+    return value
+
+
+def stop_wait() -> float:
+    return seconds_from_env(STOP_WAIT_VAR, 60.0)
+
+
+def silence_floor() -> float:
+    return seconds_from_env(SILENCE_FLOOR_VAR, 60.0)
+
+
 class Evaluators:
     """K forked processes running `evaluate_params`; they share the parent's built environments
-    and compiled kernel copy-on-write, ignore Ctrl-C (the parent decides) and die with it."""
+    and compiled kernel copy-on-write, ignore Ctrl-C (the parent decides) and die with it.
 
-    def __init__(self, spec: StudySpec, count: int, store: Store | None = None) -> None:
+    Results are waited for in the order the trials were asked, so one evaluator that stops
+    answering (SIGSTOP, a hang) holds up every later trial: once one with work has sent nothing
+    for `SILENCE_TRIALS` median trial times (and at least `GW_TUNE_SILENCE_FLOOR` seconds) a
+    `warning:` line names it; once `stop` is set, one that sends nothing for `GW_TUNE_STOP_WAIT`
+    seconds is killed, the trial it ran fails and those queued behind it never run."""
+
+    def __init__(self, spec: StudySpec, count: int, store: Store | None = None,
+                 stop: Any = None) -> None:
         ctx = multiprocessing.get_context("fork")
         self.procs: list[Any] = []
         self.conns: list[Connection] = []
         self.pending: list[list[int]] = []
         self.done: dict[int, Outcome] = {}
+        self.stop = stop
+        self.silence_floor = silence_floor()
+        self.stop_wait = stop_wait()
+        self.heard: list[float] = []
+        """Per evaluator, when it last sent a result or was given work while it had none."""
+        self.walls: collections.deque[float] = collections.deque(maxlen=100)
+        self.warned: set[int] = set()
+        self.stopped_at: float | None = None  # when this pool first saw `stop` set
+        self.killed: dict[int, str] = {}
+        """Evaluators killed as stuck after the stop: index → what the run's line says."""
         for i in range(count):
             mine, theirs = ctx.Pipe()
             proc = ctx.Process(target=_evaluator_main, args=(spec, theirs, os.getpid(), store),
@@ -139,13 +191,17 @@ class Evaluators:
             self.procs.append(proc)
             self.conns.append(mine)
             self.pending.append([])
+            self.heard.append(time.monotonic())
 
     def ids(self) -> list[str]:
         return [worker_id(p.pid) for p in self.procs]
 
     def submit(self, job: int, values: dict[str, Any]) -> None:
         """Give `job` to the evaluator with the fewest jobs waiting (ties: the first)."""
-        i = min(range(len(self.procs)), key=lambda k: len(self.pending[k]))
+        live = [k for k in range(len(self.procs)) if k not in self.killed]
+        i = min(live, key=lambda k: len(self.pending[k]))
+        if not self.pending[i]:
+            self.heard[i] = time.monotonic()
         self.pending[i].append(job)
         try:
             self.conns[i].send((job, values))
@@ -155,8 +211,11 @@ class Evaluators:
     def result(self, job: int) -> Outcome:
         """Wait for `job`'s outcome (collecting any other that arrives meanwhile)."""
         while job not in self.done:
-            ready = wait([*self.conns, *(p.sentinel for p in self.procs)])
-            for i, (conn, proc) in enumerate(zip(self.conns, self.procs, strict=True)):
+            live = [k for k in range(len(self.procs)) if k not in self.killed]
+            ready = wait([*(self.conns[k] for k in live), *(self.procs[k].sentinel for k in live)],
+                         timeout=_POLL)
+            for i in live:
+                conn, proc = self.conns[i], self.procs[i]
                 if conn in ready:
                     try:
                         number, outcome = conn.recv()
@@ -164,9 +223,50 @@ class Evaluators:
                         raise self._died(i) from None
                     self.pending[i].remove(number)
                     self.done[number] = outcome
+                    self.heard[i] = time.monotonic()
+                    self.warned.discard(i)
+                    self.walls.append(outcome.wall)
                 elif proc.sentinel in ready and not conn.poll():
                     raise self._died(i)
+            self._watch()
         return self.done.pop(job)
+
+    def _watch(self) -> None:
+        """Warn of an evaluator long silent; after the stop, kill one silent too long."""
+        now = time.monotonic()
+        if self.stopped_at is None and self.stop is not None and self.stop.is_set():
+            self.stopped_at = now
+        for i, jobs in enumerate(self.pending):
+            if not jobs or i in self.killed:
+                continue
+            silent = now - self.heard[i]
+            if self.stopped_at is not None and now - max(self.heard[i], self.stopped_at) \
+                    > self.stop_wait:
+                self._abandon(i, silent)
+            elif i not in self.warned and self.walls and silent > self._silence_limit():
+                self.warned.add(i)
+                warn(f"evaluator process {self.procs[i].pid} has sent nothing for {silent:.0f} s "
+                     f"(the median trial takes {statistics.median(self.walls):.1f} s): stopped "
+                     f"or hung? Every later trial waits for it; Ctrl-C or SIGTERM ends the run, "
+                     f"killing it after {self.stop_wait:.0f} s")
+
+    def _silence_limit(self) -> float:
+        return max(self.silence_floor, SILENCE_TRIALS * statistics.median(self.walls))
+
+    def _abandon(self, i: int, silent: float) -> None:
+        """Kill evaluator i, stuck after the stop: the trial it ran fails, the rest never ran."""
+        proc = self.procs[i]
+        proc.kill()  # a stopped process dies of SIGKILL too
+        proc.join()
+        self.conns[i].close()
+        first, *rest = self.pending[i]
+        why = (f"evaluator process {proc.pid} sent nothing for {self.stop_wait:.0f} s after the "
+               f"stop (stopped or hung): killed")
+        self.done[first] = Outcome(None, None, silent, worker_id(proc.pid), why)
+        for job in rest:
+            self.done[job] = Outcome(None, None, 0.0, worker_id(proc.pid), why, ran=False)
+        self.pending[i] = []
+        self.killed[i] = why
 
     def _died(self, i: int) -> EvaluatorDied:
         """Evaluator i is gone: how it ended (waited for briefly: its pipe may close first)."""
@@ -175,7 +275,9 @@ class Evaluators:
         return EvaluatorDied(proc.pid, proc.exitcode, list(self.pending[i]))
 
     def close(self) -> None:
-        for conn in self.conns:  # a sentinel, not EOF: the other evaluators hold copies of the pipe
+        for i, conn in enumerate(self.conns):  # a sentinel, not EOF: the others hold copies
+            if i in self.killed:
+                continue
             try:
                 conn.send(None)
             except OSError:
@@ -214,6 +316,10 @@ class _InProcess:
 
     def ids(self) -> list[str]:
         return []
+
+    @property
+    def killed(self) -> dict[int, str]:
+        return {}
 
     def submit(self, job: int, values: dict[str, Any]) -> None:
         self.jobs[job] = values
@@ -259,6 +365,8 @@ class Search:
         reading and writing the storage, progress (the sampler + storage overhead)."""
         self.samplings: list[float] = []
         """Per trial told, the part of its overhead spent asking the sampler."""
+        self.killed: list[str] = []
+        """Why each evaluator killed as stuck after the stop was killed (`Evaluators`)."""
         self.overhead_cpu = 0.0
         """This process's CPU time in those overheads, all trials (the rest of their wall time
         it waited: for a core, for the storage's lock or its round trips)."""
@@ -499,7 +607,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
     runs = run_file(state.storage)
     if runs is not None:
         runs.ensure()  # its id known before the evaluators fork
-    with _evaluators(spec, workers, runs.store if runs is not None else None) as pool:
+    with _evaluators(spec, workers, runs.store if runs is not None else None, stop) as pool:
         on_evaluators(pool.ids())
         streak, job = 0, 0
         beat = time.monotonic()
@@ -525,6 +633,10 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             outcome = pool.result(ticket.job)  # EvaluatorDied: the run's one line says it all
             busy = _clock()
             flight.popleft()
+            state.killed = list(pool.killed.values())
+            if not outcome.ran:
+                state.drop(ticket, outcome.error or "")
+                continue
             stored = state.tell(ticket, outcome, target=target, behind=len(flight))
             on_trial(stored)
             if stored.state == TrialState.COMPLETE:
@@ -551,7 +663,7 @@ def _clock() -> tuple[float, float]:
     return time.perf_counter(), time.process_time()
 
 
-def _evaluators(spec: StudySpec, workers: int,
-                store: Store | None) -> contextlib.closing[Evaluators | _InProcess]:
+def _evaluators(spec: StudySpec, workers: int, store: Store | None,
+                stop: Any) -> contextlib.closing[Evaluators | _InProcess]:
     return contextlib.closing(_InProcess(spec, store) if workers == 1
-                              else Evaluators(spec, workers, store))
+                              else Evaluators(spec, workers, store, stop))

@@ -1,5 +1,6 @@
 """How runs stop (issue 21): SIGTERM in every phase means Ctrl-C (N2), a dead evaluator is one
-line naming it (N3), a database lost mid-run is one line saying so (N5). No test sleeps for a
+line naming it (N3), a stopped one is warned of and killed after one SIGTERM (N4), a database
+lost mid-run is one line saying so (N5). No test sleeps for a
 moment: each waits for the state it needs (the storage, a file) and then acts."""
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ from optuna.trial import TrialState
 
 from tests.conftest import one_line_error
 from tuning import load_study
-from tuning._schema import SESSION_ENDED
+from tuning._schema import ATTR_FAIL, ATTR_RESULT, ATTR_WORKER, SESSION_ENDED
 
-from .conftest import gw_tune_subprocess
+from .conftest import TINY, gw_tune_subprocess
 from .test_faults import (
     SLOW_START,
     assert_settled,
@@ -28,6 +29,7 @@ from .test_faults import (
     study_attrs,
     two_workers_running,
     wait_for,
+    workers_of,
 )
 from .test_workers import trials_of
 
@@ -120,6 +122,110 @@ def test_a_killed_evaluator_is_one_line_naming_it(write_study, tmp_path):
     assert_settled(url, spec.name, 12, before, workers=2)
 
 
+# ------------------------------------------------------------------- N4: a stopped evaluator
+
+class Lines:
+    """A process's stderr, read line by line as it comes (so a test can wait for a line)."""
+
+    def __init__(self, proc) -> None:
+        self.lines: list[str] = []
+        self.reader = threading.Thread(target=lambda: self.lines.extend(proc.stderr), daemon=True)
+        self.reader.start()
+
+    def text(self) -> str:
+        self.reader.join(timeout=60)
+        return "".join(self.lines)
+
+
+def pid_of(worker: str) -> int:
+    return int(worker.split(":")[-2])
+
+
+@pytest.mark.slow
+def test_a_stopped_evaluator_is_warned_of_then_one_sigterm_ends_the_run(write_study, tmp_path):
+    """SIGSTOP to one of two evaluators stalled the study silently (trials are told in order), and
+    the first SIGTERM then waited forever: `timeout` and systemd lost the healthy evaluator's
+    finished trials. Now a warning names it; one SIGTERM kills it after GW_TUNE_STOP_WAIT, fails
+    its trial and stores every other one that finished; exit 130, one line; resume exact."""
+    spec = load_study(str(write_study(suite={**TINY["suite"], "iterations": 400})))
+    url = str(tmp_path / "stall.journal")
+    args = ["--study", spec.path, "--trials", 40, "--workers", 2, "--storage", url, "-q",
+            "--no-confirm"]
+    env = {**os.environ, "GW_TUNE_SILENCE_FLOOR": "1", "GW_TUNE_STOP_WAIT": "1"}
+    proc = gw_tune_subprocess(*args, cwd=tmp_path, env=env)
+    err = Lines(proc)
+    wait_for(lambda: len(complete_values(url, spec.name)) >= 2 and len(sessions(url, spec.name))
+             and len(next(iter(sessions(url, spec.name).values()))["workers"]) == 3,
+             proc, what="two trials")
+    stuck, healthy = workers_of(url, spec.name)
+    os.kill(stuck, signal.SIGSTOP)
+    try:
+        wait_for(lambda: any(f"warning: evaluator process {stuck} has sent nothing" in line
+                             for line in err.lines), proc, what="the warning")
+        stalled = complete_values(url, spec.name)
+        proc.terminate()  # one SIGTERM, as `timeout` and systemd send it
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:  # it did not end: the evaluators die with it (PDEATHSIG)
+            proc.kill()
+    text = err.text()
+    assert proc.returncode == 130, text
+    line = one_line_error(text)
+    assert line.startswith("Error: interrupted") and f"evaluator process {stuck} " in line, line
+    assert "run the same command to continue" in line, line
+
+    trials = trials_of(url, spec.name)
+    assert not any(t.state == TrialState.RUNNING for t in trials)
+    (failed,) = [t for t in trials if t.state == TrialState.FAIL]  # the one it ran; no other
+    assert f"evaluator process {stuck} sent nothing" in failed.user_attrs[ATTR_FAIL]
+    after = [t for t in trials if t.number > failed.number]
+    assert after and all(t.state == TrialState.COMPLETE for t in after), after
+    assert {pid_of(t.user_attrs[ATTR_RESULT][ATTR_WORKER]) for t in after} == {healthy}
+    assert len(complete_values(url, spec.name)) > len(stalled)  # told once the stuck one went
+
+    before = complete_values(url, spec.name)
+    code, _, err_text = finish(args, tmp_path)
+    assert code == 0, err_text
+    assert_settled(url, spec.name, 40, before, workers=2)
+
+
+def test_after_the_stop_a_stopped_evaluator_is_killed_and_its_trial_failed(write_study,
+                                                                          monkeypatch):
+    """The pool's part: the job it ran fails naming it, the one queued behind never ran, and
+    the healthy evaluator's jobs are answered as usual."""
+    import multiprocessing
+
+    from tuning._search import Evaluators
+
+    monkeypatch.setenv("GW_TUNE_STOP_WAIT", "0.5")
+    stop = multiprocessing.get_context("fork").Event()
+    pool = Evaluators(load_study(str(write_study(suite={**SLOW_START, "draws": 1}))), 2,
+                      stop=stop)
+    try:
+        for job in range(3):  # 0 and 2 to the first evaluator, 1 to the second
+            pool.submit(job, values())
+        stuck = pool.procs[0]
+        os.kill(stuck.pid, signal.SIGSTOP)
+        assert pool.result(1).error is None
+        stop.set()
+        ran, never = pool.result(0), pool.result(2)
+        assert ran.ran and f"evaluator process {stuck.pid} sent nothing" in ran.error
+        assert not never.ran and stuck.exitcode == -signal.SIGKILL
+        assert list(pool.killed.values()) == [ran.error] and pool.procs[1].is_alive()
+    finally:
+        pool.close()
+
+
+@pytest.mark.parametrize("value", ["abc", "0", "-1", "inf"])
+def test_a_wrong_stop_wait_is_refused_before_the_run(value, write_study, journal, cli,
+                                                    monkeypatch):
+    monkeypatch.setenv("GW_TUNE_STOP_WAIT", value)
+    code, _, err = cli("--study", write_study(), "--trials", 1, "--storage", journal, "-q")
+    assert code == 2, err
+    assert one_line_error(err) == (f"Error: GW_TUNE_STOP_WAIT={value!r}: must be a positive "
+                                   f"number of seconds")
+
+
 @pytest.fixture
 def evaluators(write_study):
     from tuning._search import Evaluators
@@ -130,7 +236,9 @@ def evaluators(write_study):
 
 
 def values() -> dict:
-    return {"tau_c": 3.0, "tau_r": 1.0, "attentional_limit": 2, "lambda_h": 0.5}
+    """A point of TINY's search space, by Optuna's names (`tau_r` is searched as its gap: with
+    `tau_r` the trial failed at once, and its answer could beat the kill in the test below)."""
+    return {"tau_c": 3.0, "tau_r_gap": 1.0, "attentional_limit": 2, "lambda_h": 0.5}
 
 
 def test_an_evaluator_killed_with_jobs_unread_is_evaluator_died(evaluators):
