@@ -23,10 +23,10 @@ def _stored(args: argparse.Namespace) -> tuple[Any, Any, Any]:
 
 def _stored_study(args: argparse.Namespace, name: str, url: str | None) -> tuple[Any, Any]:
     """(study, its stored spec) of study `name` in the storage at `url`."""
-    from tuning import load, stored_spec
+    from tuning import load, snapshot, stored_spec
 
     study = load(read_storage(args, url), name)  # StudyNotFound: one line, exit 1
-    return study, stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
+    return snapshot(study), stored_spec(study)  # NotAGwTuneStudy: one line, exit 1
 
 
 @command

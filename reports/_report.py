@@ -27,7 +27,7 @@ from reports._data import (
     summary_table,
     trials_table,
 )
-from reports._files import spreadsheet_safe, write_text, write_with
+from reports._files import replacing_folder, spreadsheet_safe, write_text, write_with
 from reports._html import Section, page, table_html
 from reports._selection import choice_text
 from reports._validate import DEFAULT_DRAWS, Validation, held_out_test
@@ -38,6 +38,7 @@ from tuning import (
     load_race,
     metric_names,
     race_table,
+    snapshot,
     stored_pick,
     trial_params,
 )
@@ -56,8 +57,34 @@ class Report:
 def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out: Path, *,
                  trial_override: int | None = None, validation_draws: int = DEFAULT_DRAWS,
                  log: Callable[[str], None] = lambda _: None) -> Report:
-    """Everything from the stored study; only the curves, the path and the validation re-run."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Everything from the stored study, read once (`snapshot`: every section counts the same
+    trials, however the study grows meanwhile); only the curves, the path and the validation
+    re-run. The folder is built aside and swapped in whole: a kill leaves the old report or the
+    new one, never a mix (`replacing_folder`); a folder that is not a report is refused."""
+    study = snapshot(study)
+    with replacing_folder(out, is_report) as work:
+        files, notes = _write(study, spec, chosen, work, trial_override, validation_draws, log)
+    return Report(out, files, chosen, notes)
+
+
+REPORT_MARK = ("summary.csv", "item,value")
+"""A report folder's first file and the start of its text (what `is_report` looks for)."""
+
+
+def is_report(folder: Path) -> bool:
+    """A folder a report was written to (or begun in, by an older gw-tune killed meanwhile)."""
+    name, start = REPORT_MARK
+    try:
+        with open(folder / name, encoding="utf-8") as f:
+            return f.read(len(start)) == start
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _write(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out: Path,
+           trial_override: int | None, validation_draws: int,
+           log: Callable[[str], None]) -> tuple[list[str], list[str]]:
+    """The report's files in `out`; (their names, notes)."""
     files: list[str] = []
     notes: list[str] = []
 
@@ -135,7 +162,7 @@ def write_report(study: optuna.Study, spec: StudySpec, chosen: FrozenTrial, out:
     write_text(out / "index.html", page(f"gw-tune report: study {study.study_name}",
                                         spec.description, sections, headline=check.headline()))
     files.append("index.html")
-    return Report(out, files, chosen, notes)
+    return files, notes
 
 
 def _confirmation_section(spec: StudySpec, race: Race | None,

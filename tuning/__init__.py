@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 _PUBLIC = {
     "_confirm": ("NothingToConfirm", "Race", "load_race", "race_table", "run_race"),
-    "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "summary"),
+    "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "snapshot",
+                 "summary"),
     "_limits": ("check_options",),
     "_objective": ("aggregate", "evaluate"),
     "_processes": ("die_with_parent", "ending_pool", "signals_held"),
@@ -52,9 +53,10 @@ __all__ = [
     "DEFAULT_STORAGE", "NotAGwTuneStudy", "StudyNotFound", "aggregates", "baseline_name",
     "baseline_trial", "baseline_trials", "benchmark_record", "connection_lost", "describe",
     "fail_reason", "feasible", "hide_password", "hide_passwords", "latest_holdout",
-    "list_studies", "load", "metric_names", "open_storage", "runs_frame", "stored_fingerprint",
-    "stored_holdout", "stored_pick", "stored_provenance", "stored_spec", "summary",
-    "trial_params", "trial_with_params", "wall_time", "write_benchmark_record", "write_holdout",
+    "list_studies", "load", "metric_names", "open_storage", "runs_frame", "snapshot",
+    "stored_fingerprint", "stored_holdout", "stored_pick", "stored_provenance", "stored_spec",
+    "summary", "trial_params", "trial_with_params", "wall_time", "write_benchmark_record",
+    "write_holdout",
     # statistics
     "holm", "holm_adjusted", "paired", "rate_bounds", "rate_interval",
 ]
@@ -82,6 +84,7 @@ if TYPE_CHECKING:
         list_studies,
         load,
         metric_names,
+        snapshot,
         summary,
     )
     from tuning._limits import check_options

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import math
-from typing import Any
+from collections.abc import Container
+from typing import Any, cast
 
 import optuna
 from optuna.trial import FrozenTrial, TrialState
@@ -16,6 +18,47 @@ from tuning._spec import ConfigError
 
 class StudyNotFound(LookupError):
     """No study of that name in the storage."""
+
+
+class _TrialsOnce:
+    """A storage whose trials of one study are those of a single read (`snapshot`); everything
+    else, writes included, goes to the storage itself."""
+
+    def __init__(self, storage: optuna.storages.BaseStorage, study_id: int) -> None:
+        self._inner, self._study_id = storage, study_id
+        self._trials = storage.get_all_trials(study_id, deepcopy=False)
+        self._by_id = {t._trial_id: t for t in self._trials}  # noqa: SLF001
+
+    def get_all_trials(self, study_id: int, deepcopy: bool = True,
+                       states: Container[TrialState] | None = None) -> list[FrozenTrial]:
+        if study_id != self._study_id:
+            return self._inner.get_all_trials(study_id, deepcopy, states)
+        trials = [t for t in self._trials if states is None or t.state in states]
+        return copy.deepcopy(trials) if deepcopy else trials
+
+    def get_n_trials(self, study_id: int,
+                     state: tuple[TrialState, ...] | TrialState | None = None) -> int:
+        states = (state,) if isinstance(state, TrialState) else state
+        return len(self.get_all_trials(study_id, deepcopy=False, states=states))
+
+    def get_trial(self, trial_id: int) -> FrozenTrial:
+        trial = self._by_id.get(trial_id)
+        return copy.deepcopy(trial) if trial is not None else self._inner.get_trial(trial_id)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+
+def snapshot(study: optuna.Study) -> optuna.Study:
+    """The study with its trials read once: every later read of them (counts, tables, the Pareto
+    set) sees that moment, however the stored study grows meanwhile (a run on it). Its attrs are
+    read, and anything written is written, in the storage as usual."""
+    if isinstance(study._storage, _TrialsOnce):  # noqa: SLF001
+        return study
+    frozen = copy.copy(study)
+    frozen._storage = cast(optuna.storages.BaseStorage,  # noqa: SLF001
+                           _TrialsOnce(study._storage, study._study_id))  # noqa: SLF001
+    return frozen
 
 
 def feasible(trial: FrozenTrial) -> bool:

@@ -97,7 +97,8 @@ def test_sigterm_during_the_report(searched, tmp_path):
     out = tmp_path / "report"
     proc = gw_tune_subprocess("report", "--study", name, "--storage", url, "--out", out, "-q",
                               cwd=tmp_path)
-    wait_for(lambda: (out / "summary.csv").exists(), proc, what="the report's first file")
+    wait_for(lambda: any(tmp_path.glob(".report.*.tmp/summary.csv")), proc,  # built aside
+             what="the report's first file")
     proc.terminate()
     interrupted(proc)
 
