@@ -1,11 +1,15 @@
-"""The dashboard's guard: optuna-dashboard has write endpoints (delete a study, edit notes) and no
-authentication, and a page on any web site can reach 127.0.0.1 through DNS rebinding. So only
-GET and HEAD pass, and only with a Host header naming this machine's loopback address."""
+"""The dashboard's guard and server: optuna-dashboard has write endpoints (delete a study, edit
+notes) and no authentication, and a page on any web site can reach 127.0.0.1 through DNS
+rebinding. So only GET and HEAD pass, and only with a Host header naming this machine's loopback
+address. Each connection has a thread of its own, so one slow or half-sent request holds up no
+other client."""
 
 from __future__ import annotations
 
+import socketserver
 from collections.abc import Callable, Iterable
 from typing import Any
+from wsgiref.simple_server import WSGIRequestHandler, WSGIServer, make_server
 
 WSGIApp = Callable[[dict[str, Any], Callable[..., Any]], Iterable[bytes]]
 READ_METHODS = ("GET", "HEAD")
@@ -26,6 +30,9 @@ def read_only(app: WSGIApp, port: int) -> WSGIApp:
         if environ.get("REQUEST_METHOD") not in READ_METHODS:
             return _refuse(start_response, "405 Method Not Allowed",
                            "gw-tune serves the dashboard read-only")
+        # optuna-dashboard 0.21 reads `request.headers["Accept-Encoding"]` for /static/* and
+        # /favicon.ico, a KeyError (500) without one; none means any encoding, identity included.
+        environ.setdefault("HTTP_ACCEPT_ENCODING", "identity")
         return app(environ, start_response)
 
     return guarded
@@ -36,3 +43,22 @@ def _refuse(start_response: Callable[..., Any], status: str, reason: str) -> lis
     start_response(status, [("Content-Type", "text/plain; charset=utf-8"),
                             ("Content-Length", str(len(body))), ("Allow", ", ".join(READ_METHODS))])
     return [body]
+
+
+class _ThreadingServer(socketserver.ThreadingMixIn, WSGIServer):
+    daemon_threads = True  # a client that never finishes its request does not hold up the exit
+    request_queue_size = 128  # connections waiting to be accepted (socketserver's 5 dropped some)
+
+
+class _Quiet(WSGIRequestHandler):
+    timeout = 60  # seconds a connection may stay silent before it is closed (its thread ends)
+
+    def log_message(self, *_args: Any) -> None:  # no access log on stderr
+        pass
+
+
+def serve(app: WSGIApp, port: int) -> WSGIServer:
+    """A threaded WSGI server for `app` behind `read_only`, on 127.0.0.1:`port` (OSError: the
+    port is taken, say)."""
+    return make_server("127.0.0.1", port, read_only(app, port), server_class=_ThreadingServer,
+                       handler_class=_Quiet)

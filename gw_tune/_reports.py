@@ -203,30 +203,21 @@ def cmd_export(args: argparse.Namespace) -> int:
 @command
 def cmd_dashboard(args: argparse.Namespace) -> int:
     """Serve optuna-dashboard on the study's storage at 127.0.0.1 (Ctrl-C stops it)."""
-    from wsgiref.simple_server import WSGIRequestHandler, make_server
-
     try:
         import optuna_dashboard
     except ImportError:
         raise usage_error("`gw-tune dashboard` needs the `dashboard` extra (optuna-dashboard): "
                           "pip install -e '.[dashboard]'") from None
 
-    from gw_tune._dashboard import read_only
+    from gw_tune._dashboard import serve
     from tuning import load
 
     if not 0 < args.port < 65536:
         raise usage_error(f"--port must be between 1 and 65535, got {args.port}")
     storage = read_storage(args)
     study_id = load(storage, args.study)._study_id  # StudyNotFound: one line, exit 1
-
-    class Quiet(WSGIRequestHandler):
-        def log_message(self, *_args: Any) -> None:  # no access log on stderr
-            pass
-
     try:
-        server = make_server("127.0.0.1", args.port,
-                             read_only(optuna_dashboard.wsgi(storage), args.port),
-                             handler_class=Quiet)
+        server = serve(optuna_dashboard.wsgi(storage), args.port)
     except OSError as exc:
         raise RuntimeError(f"cannot listen on 127.0.0.1:{args.port}: "
                            f"{exc.strerror or exc}") from None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+import http.client
 import json
 import socket
 import subprocess
@@ -152,6 +153,68 @@ def test_dashboard_serves_the_study(made):
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+@pytest.fixture
+def dashboard(made):
+    """A running `gw-tune dashboard` on the made study, answering; its port."""
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "gw_tune.cli", "dashboard", "--study", made.name,
+                             "--storage", made.url, "--port", str(port), "-q"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().startswith(f"http://127.0.0.1:{port}/"), proc.stderr.read()
+        yield port
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def get(port: int, path: str, *, accept_encoding: str | None = None) -> tuple[int, bytes]:
+    """GET `path` with exactly the headers given (http.client adds Accept-Encoding otherwise)."""
+    connection = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+    try:
+        connection.putrequest("GET", path, skip_accept_encoding=True)
+        if accept_encoding is not None:
+            connection.putheader("Accept-Encoding", accept_encoding)
+        connection.endheaders()
+        response = connection.getresponse()
+        return response.status, response.read()
+    finally:
+        connection.close()
+
+
+def test_a_half_sent_request_holds_up_no_other_client(dashboard):
+    """The server answered one connection at a time: a client that sent half a request (a
+    slow or stuck one) blocked every other until it closed."""
+    with socket.create_connection(("127.0.0.1", dashboard)) as half:
+        half.sendall(f"GET /api/studies HTTP/1.1\r\nHost: 127.0.0.1:{dashboard}\r\n".encode())
+        status, body = get(dashboard, "/api/studies")
+        assert status == 200 and b"study_summaries" in body
+
+
+def test_static_files_without_accept_encoding(dashboard):
+    """Without an Accept-Encoding header they answered 500 (optuna-dashboard's KeyError)."""
+    for path, expected in [("/static/bundle.js", 200), ("/favicon.ico", 200),
+                           ("/static/no-such-file.js", 404)]:
+        for accept_encoding in (None, "gzip", "identity"):
+            status, body = get(dashboard, path, accept_encoding=accept_encoding)
+            assert status == expected, (path, accept_encoding, body[:500])
+            assert b"Traceback" not in body and b"KeyError" not in body
+
+
+def test_the_dashboard_serves_many_clients_at_once_and_no_file_outside(dashboard):
+    """500 requests from 50 threads all answered; a path out of the static folder serves
+    nothing."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(50) as pool:
+        statuses = list(pool.map(lambda _: get(dashboard, "/api/studies")[0], range(500)))
+    assert statuses == [200] * 500
+    for path in ("/static/../_app.py", "/static/%2e%2e/_app.py", "/static/..%2f_app.py",
+                 "/static//etc/passwd"):
+        status, body = get(dashboard, path)
+        assert status in (403, 404) and b"import" not in body, (path, status)
 
 
 @pytest.mark.parametrize("port", ["0", "70000"])
