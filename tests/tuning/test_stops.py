@@ -10,6 +10,7 @@ import signal
 import socket
 import threading
 from collections import Counter
+from pathlib import Path
 
 import pytest
 import yaml
@@ -142,6 +143,27 @@ def pid_of(worker: str) -> int:
     return int(worker.split(":")[-2])
 
 
+def holds_a_lock(pid: int) -> bool:
+    """`pid` holds a flock (the run file's, for an evaluator: /proc/locks; waiters have `->`)."""
+    return any(line.split()[1] == "FLOCK" and line.split()[4] == str(pid)
+               for line in Path("/proc/locks").read_text().splitlines() if "->" not in line)
+
+
+def stop_outside_the_run_file(pid: int, proc) -> None:
+    """SIGSTOP `pid` at a moment it holds no run-file lock: stopped inside its append, it would
+    hold up the healthy evaluator's next append too (both are then warned of and killed)."""
+    while True:
+        os.kill(pid, signal.SIGSTOP)
+        wait_for(lambda: process_state(pid) == "T", proc, what="the evaluator to stop")
+        if not holds_a_lock(pid):
+            return
+        os.kill(pid, signal.SIGCONT)
+
+
+def process_state(pid: int) -> str:
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+
+
 @pytest.mark.slow
 def test_a_stopped_evaluator_is_warned_of_then_one_sigterm_ends_the_run(write_study, tmp_path):
     """SIGSTOP to one of two evaluators stalled the study silently (trials are told in order), and
@@ -152,14 +174,15 @@ def test_a_stopped_evaluator_is_warned_of_then_one_sigterm_ends_the_run(write_st
     url = str(tmp_path / "stall.journal")
     args = ["--study", spec.path, "--trials", 40, "--workers", 2, "--storage", url, "-q",
             "--no-confirm"]
-    env = {**os.environ, "GW_TUNE_SILENCE_FLOOR": "1", "GW_TUNE_STOP_WAIT": "1"}
+    # The healthy evaluator's trials take well under a second: it is never silent for 5 s.
+    env = {**os.environ, "GW_TUNE_SILENCE_FLOOR": "2", "GW_TUNE_STOP_WAIT": "5"}
     proc = gw_tune_subprocess(*args, cwd=tmp_path, env=env)
     err = Lines(proc)
     wait_for(lambda: len(complete_values(url, spec.name)) >= 2 and len(sessions(url, spec.name))
              and len(next(iter(sessions(url, spec.name).values()))["workers"]) == 3,
              proc, what="two trials")
     stuck, healthy = workers_of(url, spec.name)
-    os.kill(stuck, signal.SIGSTOP)
+    stop_outside_the_run_file(stuck, proc)
     try:
         wait_for(lambda: any(f"warning: evaluator process {stuck} has sent nothing" in line
                              for line in err.lines), proc, what="the warning")
