@@ -22,8 +22,7 @@ from tests.reports.test_browser import (  # noqa: F401 — fixtures
     png_pixels_vary,
 )
 from tests.tuning.conftest import PG_URL, TINY, _connect
-from tuning import load, open_storage, stored_pick, stored_spec, trial_params
-from tuning._schema import stored_holdout
+from tuning import load, open_storage, stored_holdout, stored_pick, stored_spec, trial_params
 
 SUITE = {**TINY["suite"], "envs": ["ES20M5", "ES20M20", "ES100M5"]}
 RACE = {"candidates": 3, "block": 2, "blocks": 2, "reference": "paper-final"}

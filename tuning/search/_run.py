@@ -22,7 +22,7 @@ from agent import Params, kernel_ready, prepare_environments, usable_cores, warm
 from tuning.samplers import build_sampler, require_torch, start_values
 from tuning.search._processes import STOP_SIGNALS, signals_held
 from tuning.search._provenance import provenance
-from tuning.search._search import search
+from tuning.search._search import STOP_WAIT_VAR, search, silence_floor, stop_wait
 from tuning.spec import ConfigError, StudySpec
 from tuning.storages import (
     describe,
@@ -75,6 +75,7 @@ def check_run(spec: StudySpec, trials: int, workers: int) -> None:
     if trials < 1 or workers < 1:
         raise ConfigError(f"--trials and --workers must be >= 1, got {trials} and {workers}")
     check_workers(workers)
+    stop_wait(), silence_floor()  # read again where they are used; wrong ones refused here
     if spec.sampler.name == "gp":  # its options were checked with the file; it needs PyTorch
         require_torch(f"{spec.path}: ")
 
@@ -191,6 +192,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
     overheads: list[float] = []
     samplings: list[float] = []
     overhead_cpu = 0.0
+    killed: list[str] = []
     try:  # from its first record on, the session ends however this process stops, short of SIGKILL
         schema.write_session(study, session_key, session)
         seed = session_seed(spec, existing, session_rank(study.user_attrs, session_key))
@@ -210,7 +212,7 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                 progress=(lambda: progress(study, start, before)) if progress else lambda: None,
                 on_trial=on_trial or (lambda _: None))
             overheads, samplings = searched.overheads, searched.samplings
-            overhead_cpu = searched.overhead_cpu
+            overhead_cpu, killed = searched.overhead_cpu, searched.killed
     finally:  # other sessions stop counting on this one's trials (see `_search.Search.margin`)
         gc.unfreeze()
         with contextlib.suppress(Exception):
@@ -221,8 +223,8 @@ def run_study(spec: StudySpec, *, storage_url: str | None, trials: int, workers:
                                overhead_cpu_ms_per_trial=1000 * overhead_cpu / n,
                                overhead_ms_last_100=1000 * statistics.fmean(
                                    overheads[-100:] or [0.0]))
-    if stop.is_set():
-        raise KeyboardInterrupt  # the running trials finished and are stored; nothing is RUNNING
+    if stop.is_set():  # the running trials finished and are stored (or failed: `killed`)
+        raise KeyboardInterrupt("; ".join(killed))
     return dataclasses.replace(_summary(study, done_before, mine, start, trials),
                                overheads=overheads, samplings=samplings)
 
@@ -241,7 +243,8 @@ def _graceful_interrupt(stop: Any, log: Callable[[str], None]) -> Iterator[None]
     def first(signum: int, _frame: object) -> None:
         stop.set()
         log(f"interrupted ({signal.Signals(signum).name}): finishing the running trials "
-            f"(Ctrl-C again to stop at once)")
+            f"(an evaluator silent for {STOP_WAIT_VAR} = {stop_wait():.0f} s is killed; Ctrl-C "
+            f"again to stop at once)")
         for sig in STOP_SIGNALS:
             signal.signal(sig, second)
 

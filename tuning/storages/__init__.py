@@ -9,7 +9,8 @@
   one write per finished trial, completing within the count, claims and heartbeats.
 - `_schema` (exported as `schema`): every user attr a stored study holds, written and read only
   there; `_columns`: the per-run columns packed.
-- `_inspect`: reading stored studies (`list_studies`, `load`, `summary`).
+- `_inspect`: reading stored studies (`list_studies`, `load`, `summary`; `snapshot`: one read
+  of a study's trials that every section of a report uses).
 
 Uses `tuning.spec`.
 """
@@ -23,7 +24,8 @@ from tuning._lazy import lazy_exports
 _PUBLIC = {
     "_storage": ("DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
                  "reap_dead_trials", "run_file", "worker_id"),
-    "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "summary"),
+    "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "snapshot",
+                 "summary"),
     "_schema": ("schema", "NotAGwTuneStudy", "Pick", "aggregates", "baseline_name",
                 "baseline_trial", "baseline_trials", "benchmark_record", "fail_reason",
                 "is_surplus", "latest_holdout", "race_blocks", "runs_frame", "stored_fingerprint",
@@ -36,7 +38,8 @@ _PUBLIC = {
 __all__ = [
     "DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
     "reap_dead_trials", "run_file", "worker_id", "StudyNotFound", "feasible", "list_studies",
-    "load", "metric_names", "summary", "schema", "NotAGwTuneStudy", "Pick", "aggregates",
+    "load", "metric_names", "snapshot", "summary", "schema", "NotAGwTuneStudy", "Pick",
+    "aggregates",
     "baseline_name", "baseline_trial", "baseline_trials", "benchmark_record", "fail_reason",
     "is_surplus", "latest_holdout", "race_blocks", "runs_frame", "stored_fingerprint",
     "stored_holdout", "stored_pick", "stored_provenance", "stored_spec", "trial_params",
@@ -54,6 +57,7 @@ if TYPE_CHECKING:
         list_studies,
         load,
         metric_names,
+        snapshot,
         summary,
     )
     from tuning.storages._schema import (
