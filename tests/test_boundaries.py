@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import ast
 import importlib
+import importlib.metadata
+import re
+import sys
 from pathlib import Path
 
 import pytest
@@ -109,3 +112,58 @@ def test_only_the_schema_module_reads_or_writes_user_attrs():
     assert not bad, "user attrs accessed outside tuning/_schema.py: " + ", ".join(bad)
     sample = 't.set_user_attr("x", 1)\nt.user_attrs.get("x")\nt.user_attrs["y"]'
     assert sorted(attr_accesses(sample)) == [1, 2, 3]
+
+
+GATES = ("tuning/_sampler_gate.py", "tuning/_storage_gate.py")
+"""The only modules that may import Optuna's private names (`tuning._gate`: the version gate)."""
+_PRIVATE_OPTUNA = re.compile(r"optuna(\.\w+)*\._\w*(\.\w+)*")
+
+
+def private_optuna_uses(source: str) -> list[int]:
+    """Lines that import an Optuna private module or name (`optuna.<…>._<…>`), or name one in a
+    string (an `importlib.import_module` of it)."""
+    lines = []
+    for line, module, names in imports(source):
+        if module.split(".")[0] == "optuna" and (
+                _PRIVATE_OPTUNA.fullmatch(module) or any(n.startswith("_") for n in names)):
+            lines.append(line)
+    for node in ast.walk(ast.parse(source)):
+        if (isinstance(node, ast.Constant) and isinstance(node.value, str)
+                and _PRIVATE_OPTUNA.fullmatch(node.value)):
+            lines.append(node.lineno)
+    return lines
+
+
+def test_only_the_gates_import_optunas_private_names():
+    bad = [f"{path.relative_to(ROOT)}:{line}" for package in LAYERS
+           for path in sorted((ROOT / package).rglob("*.py"))
+           if str(path.relative_to(ROOT)) not in GATES
+           for line in private_optuna_uses(path.read_text())]
+    assert not bad, "Optuna's private names used outside the gates: " + ", ".join(bad)
+    sample = ("from optuna.storages._rdb import models\nimport optuna.samplers._tpe.sampler\n"
+              "from optuna.study import _multi_objective\nfrom optuna.trial import FrozenTrial\n"
+              "importlib.import_module('optuna.storages._heartbeat')\n")
+    assert private_optuna_uses(sample) == [1, 2, 3, 5]
+
+
+def _distribution(requirement: str) -> str:
+    return re.split(r"[\s;<>=!~\[(]", requirement, maxsplit=1)[0].lower().replace("_", "-")
+
+
+def test_every_library_imported_is_declared():
+    """Each top-level module the packages import is the standard library's, gw-tune's own, or
+    comes with a distribution pyproject.toml declares (a dependency or an extra's)."""
+    declared = {_distribution(r) for r in importlib.metadata.requires("gw-tune") or []}
+    providers = importlib.metadata.packages_distributions()
+    own = {*LAYERS, "studies"}
+    bad = set()
+    for package in LAYERS:
+        for path in sorted((ROOT / package).rglob("*.py")):
+            for _, module, _ in imports(path.read_text()):
+                top = module.split(".")[0]
+                if top in sys.stdlib_module_names or top in own or top == "__future__":
+                    continue
+                dists = {d.lower().replace("_", "-") for d in providers.get(top, [top])}
+                if not dists & declared:
+                    bad.add(f"{path.relative_to(ROOT)}: {top} ({', '.join(sorted(dists))})")
+    assert not bad, "imported but not declared in pyproject.toml: " + "; ".join(sorted(bad))

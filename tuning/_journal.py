@@ -8,21 +8,21 @@ A crash, a kill or a full disk during a write is what leaves such a fragment.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
-from optuna.storages.journal import JournalFileBackend
-from optuna.storages.journal._file import BaseJournalFileLock, get_lock_file
-from optuna.storages.journal._storage import JournalOperation
+from optuna.storages.journal import JournalFileBackend, JournalFileOpenLock
 
 from tuning import _schema as schema
 from tuning._runfile import RunFile
 from tuning._spec import ConfigError
+from tuning._storage_gate import journal_operation
 
 _TAIL_CHUNK = 1 << 16
 
@@ -43,12 +43,13 @@ class GuardedJournalBackend(JournalFileBackend):
     """`JournalFileBackend` that repairs a torn tail under the write lock and rolls back failed
     appends."""
 
-    def __init__(self, file_path: str, lock_obj: BaseJournalFileLock, *, writable: bool = True,
+    def __init__(self, file_path: str, lock_obj: JournalFileOpenLock, *, writable: bool = True,
                  on_repair: Callable[[str], None] = warn, run_file: RunFile | None = None) -> None:
         self._writable, self._on_repair, self._run_file = writable, on_repair, run_file
+        self._path, self._write_lock = file_path, lock_obj  # ours: Optuna's attrs are private
         super().__init__(file_path, lock_obj=lock_obj)
         if writable:
-            with get_lock_file(self._lock):
+            with _locked(self._write_lock):
                 self._repair_tail()
         else:  # a read-only storage: what is torn is ignored (Optuna's reader skips it), not cut
             end, dropped = good_end(Path(file_path))
@@ -60,16 +61,16 @@ class GuardedJournalBackend(JournalFileBackend):
         if self._run_file is not None:  # a trial's per-run bytes go first, to the run file
             logs = [self._runs_moved(log) for log in logs]
         text = "".join(json.dumps(log, separators=(",", ":")) + "\n" for log in logs).encode()
-        with get_lock_file(self._lock):
+        with _locked(self._write_lock):
             end = self._repair_tail(parse_last=False)  # a crash mid-append leaves no newline
             try:
-                with open(self._file_path, "ab") as f:
+                with open(self._path, "ab") as f:
                     f.write(text)
                     f.flush()
                     os.fsync(f.fileno())
             except OSError as exc:
-                _truncate(self._file_path, end)  # a partial record must not stay behind
-                error = JournalWriteError(f"cannot write the journal {self._file_path}: "
+                _truncate(self._path, end)  # a partial record must not stay behind
+                error = JournalWriteError(f"cannot write the journal {self._path}: "
                                           f"{exc.strerror or exc}; nothing was half-written (free "
                                           f"space, then run the same command to continue)")
                 error.errno = exc.errno
@@ -89,12 +90,22 @@ class GuardedJournalBackend(JournalFileBackend):
 
     def _repair_tail(self, *, parse_last: bool = True) -> int:
         """Cut a torn last record (the lock is held: no append is in progress); the file's end."""
-        end, dropped = good_end(Path(self._file_path), parse_last=parse_last)
+        end, dropped = good_end(Path(self._path), parse_last=parse_last)
         if dropped:
-            _truncate(self._file_path, end)
-            self._on_repair(f"{self._file_path}: cut off {describe_fragment(dropped)} at byte "
+            _truncate(self._path, end)
+            self._on_repair(f"{self._path}: cut off {describe_fragment(dropped)} at byte "
                             f"{end} (left by a crash, a kill or a full disk during a write)")
         return end
+
+
+@contextlib.contextmanager
+def _locked(lock: JournalFileOpenLock) -> Iterator[None]:
+    """The journal's write lock held (what Optuna's appends take)."""
+    lock.acquire()
+    try:
+        yield
+    finally:
+        lock.release()
 
 
 def good_end(path: Path, *, parse_last: bool = True) -> tuple[int, bytes]:
@@ -145,10 +156,8 @@ def describe_fragment(fragment: bytes) -> str:
     """'a torn record (1234 bytes, SET_TRIAL_STATE_VALUES of trial id 17)' — what was lost."""
     what = []
     if (m := re.search(rb'"op_code":\s*(\d+)', fragment)) is not None:
-        try:
-            what.append(JournalOperation(int(m[1])).name)
-        except ValueError:
-            pass
+        if (name := journal_operation(int(m[1]))) is not None:
+            what.append(name)
     if (m := re.search(rb'"trial_id":\s*(\d+)', fragment)) is not None:
         what.append(f"of trial id {int(m[1])}")
     detail = f", {' '.join(what)}" if what else ""

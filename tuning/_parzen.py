@@ -29,23 +29,11 @@ from typing import Any
 import numpy as np
 from numba import njit
 from optuna.distributions import FloatDistribution, IntDistribution
-from optuna.samplers._tpe import _erf as _optuna_erf
-from optuna.samplers._tpe import _truncnorm
-from optuna.samplers._tpe.parzen_estimator import (
-    EPS,
-    _ParzenEstimator,
-    _ParzenEstimatorParameters,
-)
-from optuna.samplers._tpe.probability_distributions import (
-    _BatchedCategoricalDistributions,
-    _BatchedDiscreteTruncLogNormDistributions,
-    _BatchedDiscreteTruncNormDistributions,
-    _BatchedDistributions,
-    _BatchedTruncLogNormDistributions,
-    _BatchedTruncNormDistributions,
-    _MixtureOfProductDistribution,
-    _unique_inverse_2d,
-)
+
+from tuning._sampler_gate import optuna_distributions as _dists
+from tuning._sampler_gate import optuna_erf as _optuna_erf
+from tuning._sampler_gate import optuna_parzen_estimator as _pe
+from tuning._sampler_gate import optuna_truncnorm as _truncnorm
 
 _math_erf = np.frompyfunc(math.erf, 1, 1)
 _erfc = np.frompyfunc(math.erfc, 1, 1)
@@ -221,14 +209,14 @@ def ppf(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def sample(mixture: _MixtureOfProductDistribution, rng: np.random.RandomState,
+def sample(mixture: _dists._MixtureOfProductDistribution, rng: np.random.RandomState,
            batch_size: int) -> np.ndarray:
     """Optuna's `_MixtureOfProductDistribution.sample`: the same draws from `rng`."""
     active = rng.choice(len(mixture.weights), p=mixture.weights, size=batch_size)
     ret = np.empty((batch_size, len(mixture.distributions)), dtype=float)
     numerical, numerical_inds, disc, disc_inds, log_inds = [], [], [], [], []
     for i, d in enumerate(mixture.distributions):
-        if isinstance(d, _BatchedCategoricalDistributions):
+        if isinstance(d, _dists._BatchedCategoricalDistributions):
             active_weights = d.weights[active, :]
             rnd_quantile = rng.rand(batch_size)
             cum_probs = np.cumsum(active_weights, axis=-1)
@@ -344,17 +332,17 @@ def _pairwise_sum(row):  # type: ignore[no-untyped-def]
 
 
 def _log_gauss_mass_unique(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    a_uniq, b_uniq, inv = _unique_inverse_2d(a.ravel(), b.ravel())
+    a_uniq, b_uniq, inv = _dists._unique_inverse_2d(a.ravel(), b.ravel())
     return log_gauss_mass(a_uniq, b_uniq)[inv].reshape(a.shape)
 
 
-def log_pdf(mixture: _MixtureOfProductDistribution, x: np.ndarray) -> np.ndarray:
+def log_pdf(mixture: _dists._MixtureOfProductDistribution, x: np.ndarray) -> np.ndarray:
     """Optuna's `_MixtureOfProductDistribution.log_pdf`: the mixture's log-density at each row
     of `x` (candidates × parameters, in the estimator's internal representation)."""
     weighted = np.zeros((len(x), len(mixture.weights)), dtype=np.float64)
     cont = []
     for i, d in enumerate(mixture.distributions):
-        if isinstance(d, _BatchedCategoricalDistributions):
+        if isinstance(d, _dists._BatchedCategoricalDistributions):
             xi = x[:, i, np.newaxis, np.newaxis].astype(np.int64)
             weighted += np.log(np.take_along_axis(d.weights[np.newaxis], xi, axis=-1))[..., 0]
             continue
@@ -362,7 +350,7 @@ def log_pdf(mixture: _MixtureOfProductDistribution, x: np.ndarray) -> np.ndarray
             cont.append((i, d))
             continue
         xi_uniq, xi_inv = np.unique(x[:, i], return_inverse=True)
-        mu_uniq, sigma_uniq, mu_sigma_inv = _unique_inverse_2d(d.mu, d.sigma)
+        mu_uniq, sigma_uniq, mu_sigma_inv = _dists._unique_inverse_2d(d.mu, d.sigma)
         left = np.log(xi_uniq - step / 2) if d.is_log else (xi_uniq - step / 2)
         right = np.log(xi_uniq + step / 2) if d.is_log else (xi_uniq + step / 2)
         weighted += _log_gauss_mass_unique((left[:, np.newaxis] - mu_uniq) / sigma_uniq,
@@ -383,12 +371,12 @@ def log_pdf(mixture: _MixtureOfProductDistribution, x: np.ndarray) -> np.ndarray
         return np.log(np.exp(weighted - max_[:, None]).sum(axis=1)) + max_
 
 
-class ParzenEstimator(_ParzenEstimator):
+class ParzenEstimator(_pe._ParzenEstimator):
     """Optuna's `_ParzenEstimator`, its numerical kernels' widths unsorted by index."""
 
     def _calculate_numerical_distributions(
             self, observations: np.ndarray, search_space: FloatDistribution | IntDistribution,
-            parameters: _ParzenEstimatorParameters) -> _BatchedDistributions:
+            parameters: _pe._ParzenEstimatorParameters) -> _dists._BatchedDistributions:
         # Optuna's (5.x), with `compute_sigmas` as `_sigmas`.
         low, high = search_space.low, search_space.high
         if search_space.step is not None:
@@ -400,16 +388,16 @@ class ParzenEstimator(_ParzenEstimator):
         mus = np.concatenate([observations, [0.5 * (low + high)]])
         sigmas = np.concatenate([_sigmas(observations, low, high, parameters), [high - low]])
         if search_space.step is None:
-            continuous = (_BatchedTruncLogNormDistributions if search_space.log
-                          else _BatchedTruncNormDistributions)
+            continuous = (_dists._BatchedTruncLogNormDistributions if search_space.log
+                          else _dists._BatchedTruncNormDistributions)
             return continuous(mus, sigmas, search_space.low, search_space.high)
-        discrete = (_BatchedDiscreteTruncLogNormDistributions if search_space.log
-                    else _BatchedDiscreteTruncNormDistributions)
+        discrete = (_dists._BatchedDiscreteTruncLogNormDistributions if search_space.log
+                    else _dists._BatchedDiscreteTruncNormDistributions)
         return discrete(mus, sigmas, search_space.low, search_space.high, search_space.step)
 
 
 def _sigmas(mus: np.ndarray, low: float, high: float,
-            parameters: _ParzenEstimatorParameters) -> np.ndarray:
+            parameters: _pe._ParzenEstimatorParameters) -> np.ndarray:
     """Optuna's `compute_sigmas`: each kernel's width, the larger gap to its sorted neighbours
     (the range's ends included), clipped."""
     sorted_indices = np.argsort(mus)  # Optuna's sort: ties keep its order
@@ -428,5 +416,5 @@ def _sigmas(mus: np.ndarray, low: float, high: float,
         n_kernels = len(mus) + 1  # Optuna's: +1 for the prior
         minsigma = (high - low) / min(100.0, (1.0 + n_kernels))
     else:
-        minsigma = EPS
+        minsigma = _pe.EPS
     return np.asarray(np.clip(sigmas, minsigma, maxsigma))

@@ -18,7 +18,8 @@ trial; a study's distributions do not change under it).
 metrics (~27 KB of JSON a trial of the final study, 1 ms to decode) — and only what changed:
 trials past the last finished one it read, the unfinished ones again, and not the trials this
 process wrote itself; near the study's count it completes a trial in one conditional update.
-Everything else is Optuna's.
+Everything else is Optuna's. `tuning._storage_gate` builds this storage only on the Optuna
+versions its tests (`tests/tuning/test_speedups.py`) passed on.
 """
 
 from __future__ import annotations
@@ -35,11 +36,11 @@ import optuna
 from optuna import distributions
 from optuna.distributions import BaseDistribution
 from optuna.storages import RDBStorage
-from optuna.storages._rdb import models
-from optuna.storages._rdb.storage import _create_scoped_session
 from optuna.trial import FrozenTrial, TrialState
 from sqlalchemy import and_, exists, func, insert, or_, select, update
 from sqlalchemy.dialects import postgresql
+
+from tuning._storage_gate import _create_scoped_session, models
 
 _CHUNK = 500  # trial ids per IN (...) of a read
 
@@ -334,14 +335,6 @@ class SamplerRows:
                 step: models.TrialIntermediateValueModel.stored_repr_to_intermediate_value(v, k)
                 for step, v, k in parts["steps"].get(i, [])},
             trial_id=i)
-
-
-def ahead_of(trials: list[FrozenTrial], number: int) -> tuple[int, int]:
-    """How many of `trials` numbered before `number` are complete or being completed (RUNNING
-    with their values stored: another host's near the count), and how many are complete."""
-    before = sum(t.number < number and (t.state == TrialState.COMPLETE or (
-        t.state == TrialState.RUNNING and t.values is not None)) for t in trials)
-    return before, sum(t.state == TrialState.COMPLETE for t in trials)
 
 
 _PARTS: dict[str, tuple[Any, tuple[str, ...], str]] = {

@@ -24,10 +24,10 @@ from tuning._handover import Handover, gp_sampler
 from tuning._oat import oat_sampler, start_values
 from tuning._processes import STOP_SIGNALS, signals_held
 from tuning._provenance import provenance
+from tuning._sampler_gate import tpe_sampler
 from tuning._search import search
 from tuning._spec import ConfigError, SamplerSpec, StudySpec
 from tuning._storage import describe, open_storage, reap_dead_trials, worker_id
-from tuning._tpe import TPESampler
 
 
 class StudyMismatch(ConfigError):
@@ -71,7 +71,7 @@ def build_sampler(spec: SamplerSpec, seed: int,
         return oat_sampler(study)  # seeded by the study, so a resumed study draws the same
     try:
         if spec.name == "tpe":
-            return TPESampler(**{"multivariate": True, **options}, seed=seed)
+            return tpe_sampler(**{"multivariate": True, **options}, seed=seed)
         if spec.name == "nsga2":
             return optuna.samplers.NSGAIISampler(**options, seed=seed)
         if spec.name == "random":
@@ -80,7 +80,7 @@ def build_sampler(spec: SamplerSpec, seed: int,
         gp = gp_sampler(options, seed)
         if spec.until is None:
             return gp
-        return Handover(gp, TPESampler(multivariate=True, seed=seed), spec.until)
+        return Handover(gp, tpe_sampler(multivariate=True, seed=seed), spec.until)
     except TypeError as exc:
         raise ConfigError(f"`sampler.options`: {exc}") from None
 

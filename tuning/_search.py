@@ -31,19 +31,21 @@ import time
 import warnings
 from collections.abc import Callable
 from multiprocessing.connection import Connection, wait
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import optuna
 from optuna.storages import BaseStorage
-from optuna.storages._heartbeat import BaseHeartbeat
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _schema as schema
 from tuning._objective import aim_values, constraint_value, evaluate, suggest
 from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
-from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
 from tuning._spec import StudySpec
 from tuning._storage import MAX_RETRIES, run_file, worker_id
+from tuning._storage_gate import light_rows
+
+if TYPE_CHECKING:
+    from tuning._rdb import SamplerRows
 
 SYNC_INTERVAL = 1.0
 """Seconds between reads of the storage for other processes' trials (and enqueued ones)."""
@@ -443,26 +445,48 @@ class _StudyRows:
         return ahead < target, complete
 
 
+def ahead_of(trials: list[FrozenTrial], number: int) -> tuple[int, int]:
+    """How many of `trials` numbered before `number` are complete or being completed (RUNNING
+    with their values stored: another host's near the count), and how many are complete."""
+    before = sum(t.number < number and (t.state == TrialState.COMPLETE or (
+        t.state == TrialState.RUNNING and t.values is not None)) for t in trials)
+    return before, sum(t.state == TrialState.COMPLETE for t in trials)
+
+
+
 def _sampler_rows(study: optuna.Study) -> _StudyRows | SamplerRows:
-    """The reads of the study's trials the search makes every second: on an RDB storage its
-    own light ones (no per-run metrics, not back what it wrote), else Optuna's."""
+    """The reads of the study's trials the search makes every second: on gw-tune's RDB storage
+    its own light ones (no per-run metrics, not back what it wrote), else Optuna's."""
     backend = getattr(study._storage, "_backend", study._storage)  # noqa: SLF001 — the cache's
-    if isinstance(backend, BulkRDBStorage):
-        return SamplerRows(backend, study._study_id, omit=schema.RESULT_ATTRS)  # noqa: SLF001
-    return _StudyRows(study)
+    rows = light_rows(backend, study._study_id, omit=schema.RESULT_ATTRS)  # noqa: SLF001
+    return _StudyRows(study) if rows is None else rows
+
+
+@runtime_checkable
+class _Heartbeat(Protocol):
+    """Optuna's heartbeat methods (its RDB storage and the cache around it have them)."""
+
+    def record_heartbeat(self, trial_id: int) -> None: ...
+
+    def get_heartbeat_interval(self) -> int | None: ...
+
+
+def _beats(storage: BaseStorage) -> bool:
+    return isinstance(storage, _Heartbeat) and storage.get_heartbeat_interval() is not None
 
 
 def _heartbeat(storage: BaseStorage, trial_ids: list[int]) -> None:
     """Optuna's heartbeat for the claimed trials in flight (RDB storages with one), so a dead
     host's claimed trial is failed and retried by the others."""
-    if isinstance(storage, BaseHeartbeat) and storage.get_heartbeat_interval() is not None:
+    if _beats(storage):
+        assert isinstance(storage, _Heartbeat)
         for trial_id in trial_ids:
             storage.record_heartbeat(trial_id)
 
 
 def _fail_stale(study: optuna.Study, storage: BaseStorage) -> None:
     """Optuna's own recovery of trials whose heartbeat stopped (other hosts' claimed trials)."""
-    if isinstance(storage, BaseHeartbeat) and storage.get_heartbeat_interval() is not None:
+    if _beats(storage):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             optuna.storages.fail_stale_trials(study)

@@ -10,11 +10,10 @@ import sys
 import time
 import weakref
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import optuna
 from optuna.storages import BaseStorage, JournalStorage, RetryHeartbeatStaleTrialCallback
-from optuna.storages.journal._file import BaseJournalFileLock  # not re-exported by optuna
+from optuna.storages.journal import JournalFileOpenLock
 from optuna.trial import TrialState
 
 from tuning import _schema as schema
@@ -23,9 +22,7 @@ from tuning._runfile import RunFile
 from tuning._runfile import path_for as runs_path
 from tuning._secrets import hide_password, hide_passwords
 from tuning._spec import ConfigError
-
-if TYPE_CHECKING:
-    from tuning._rdb import BulkRDBStorage
+from tuning._storage_gate import rdb_storage
 
 DEFAULT_STORAGE = "runs/gw-tune.journal"
 """Embedded default: an Optuna journal file (no server; file-locked for several processes)."""
@@ -116,7 +113,7 @@ def _make_folder(file: Path) -> None:
                            f"give --storage (a journal file path elsewhere or a database URL)")
 
 
-class FlockLock(BaseJournalFileLock):
+class FlockLock(JournalFileOpenLock):  # Optuna's public lock type; none of its workings
     """The journal's write lock as flock(2) on a side file: the kernel releases it when its holder
     dies, so a SIGKILLed worker never blocks the others. (Optuna's own lock files are left behind
     by a killed process and block every writer for their 30 s grace period.) Local disks only: on
@@ -139,20 +136,18 @@ class FlockLock(BaseJournalFileLock):
             self._fd = None
 
 
-def _rdb(url: str) -> BulkRDBStorage:
-    """RDBStorage with heartbeats; retries the first-time schema creation that races between
-    hosts."""
+def _rdb(url: str) -> optuna.storages.RDBStorage:
+    """RDBStorage with heartbeats (gw-tune's or Optuna's: `tuning._storage_gate`); retries the
+    first-time schema creation that races between hosts."""
     import sqlalchemy.exc  # here: a journal needs neither SQLAlchemy nor the RDB layer
-
-    from tuning._rdb import BulkRDBStorage
 
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):
         try:
-            return BulkRDBStorage(url, engine_kwargs=kwargs,
-                                  heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
-                                  heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
-                                      max_retry=MAX_RETRIES))
+            return rdb_storage(url, engine_kwargs=kwargs,
+                               heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
+                               heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
+                                   max_retry=MAX_RETRIES))
         except ImportError as exc:  # the URL's database driver (Optuna wraps its ImportError)
             raise ConfigError(f"--storage {hide_password(url)!r}: "
                               f"{_missing_driver(url, exc)}") from None

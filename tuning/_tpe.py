@@ -11,7 +11,8 @@ splits by position. It ranks two objectives with one sort (`nondomination_rank`)
 Parzen estimators and computes their samples and log-densities with `tuning._parzen`, which gives
 Optuna's floats in fewer passes; otherwise it runs Optuna's own code. It samples exactly what
 Optuna's sampler samples (tested against it, `tests/tuning/test_speedups.py`): it overrides
-private methods of Optuna 5, which that test guards.
+private methods of Optuna 5, which that test guards; `tuning._sampler_gate` builds it only on
+the Optuna versions that test passed on.
 """
 
 from __future__ import annotations
@@ -25,13 +26,13 @@ import numpy as np
 import optuna
 from numba import njit
 from optuna.distributions import BaseDistribution, CategoricalDistribution
-from optuna.samplers._tpe import sampler as _optuna_tpe
-from optuna.samplers._tpe.parzen_estimator import _ParzenEstimator
 from optuna.study import Study, StudyDirection
-from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen
+from tuning._sampler_gate import optuna_multi_objective as _multi_objective
+from tuning._sampler_gate import optuna_parzen_estimator as _pe
+from tuning._sampler_gate import optuna_tpe as _optuna_tpe
 
 _Space = tuple[tuple[str, BaseDistribution], ...]
 
@@ -128,8 +129,8 @@ class TPESampler(optuna.samplers.TPESampler):
         return ret
 
     def _compute_acquisition_func(self, samples: dict[str, np.ndarray],
-                                  mpe_below: _ParzenEstimator,
-                                  mpe_above: _ParzenEstimator) -> np.ndarray:
+                                  mpe_below: _pe._ParzenEstimator,
+                                  mpe_above: _pe._ParzenEstimator) -> np.ndarray:
         x = mpe_below._transform(samples)  # noqa: SLF001 (both share the search space)
         return (_parzen.log_pdf(mpe_below._mixture_distribution, x)  # noqa: SLF001
                 - _parzen.log_pdf(mpe_above._mixture_distribution, x))  # noqa: SLF001
@@ -211,7 +212,7 @@ class TPESampler(optuna.samplers.TPESampler):
                 for i, (name, dist) in enumerate(search_space.items())}
 
     def _estimator(self, study: Study, search_space: dict[str, BaseDistribution],
-                   observations: dict[str, np.ndarray], handle_below: bool) -> _ParzenEstimator:
+                   observations: dict[str, np.ndarray], handle_below: bool) -> _pe._ParzenEstimator:
         """Optuna's `_build_parzen_estimator` from the observations."""
         if handle_below and study._is_multi_objective():  # noqa: SLF001
             n_below = len(next(iter(observations.values()))) if observations else 0
@@ -288,7 +289,8 @@ def nondomination_rank(lvals: np.ndarray, n_below: int) -> np.ndarray:
     """
     if (len(lvals) < RANKED_FROM or lvals.ndim != 2 or lvals.shape[1] != 2
             or np.isnan(lvals).any()):
-        return _fast_non_domination_rank(lvals, n_below=n_below)
+        return _multi_objective._fast_non_domination_rank(  # noqa: SLF001
+            lvals, n_below=n_below)
     order = np.lexsort((lvals[:, 1], lvals[:, 0]))
     return _ranks_2d(lvals[order, 0], lvals[order, 1], order, n_below)
 

@@ -281,6 +281,7 @@ def test_gp_until_hands_the_study_over_to_tpe(write_study, journal, cli):
 
     from tuning import build_sampler, load_study
     from tuning._handover import Handover
+    from tuning._sampler_gate import speedups
     from tuning._tpe import TPESampler
 
     path = write_study(sampler={"name": "gp", "seed": 0, "until": 5,
@@ -288,7 +289,7 @@ def test_gp_until_hands_the_study_over_to_tpe(write_study, journal, cli):
     sampler = build_sampler(load_study(str(path)).sampler, 0)
     assert isinstance(sampler, Handover) and sampler.until == 5
     assert isinstance(sampler.first, optuna.samplers.GPSampler)
-    assert isinstance(sampler.then, TPESampler)
+    assert type(sampler.then) is (TPESampler if speedups() else optuna.samplers.TPESampler)
     rc, out, err = cli("--study", path, "--trials", 8, "--storage", journal, "-q",
                        "--no-confirm")
     assert rc == 0 and "8 complete, 0 failed" in out, err

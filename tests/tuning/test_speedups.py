@@ -24,8 +24,8 @@ from optuna.study._multi_objective import _fast_non_domination_rank
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _parzen, _tpe
-from tuning._rdb import BulkRDBStorage, SamplerRows, ahead_of
-from tuning._search import _StudyRows
+from tuning._rdb import BulkRDBStorage, SamplerRows
+from tuning._search import _StudyRows, ahead_of
 from tuning._tpe import TPESampler, nondomination_rank
 
 
