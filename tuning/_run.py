@@ -21,6 +21,7 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
 from tuning import _schema as schema
 from tuning._handover import Handover, gp_sampler
+from tuning._hold import hold
 from tuning._oat import oat_sampler, start_values
 from tuning._processes import STOP_SIGNALS, signals_held
 from tuning._provenance import provenance
@@ -285,6 +286,7 @@ def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
     """Build every environment once here, so forked evaluators share them (copy-on-write), and
     load the compiled kernel; on a fresh install numba compiles it meanwhile in a process of its
     own (into its on-disk cache, which this process then loads), alongside the building."""
+    hold("build")  # test-only
     t0 = time.perf_counter()
     compiling = _compile_aside()
     prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))

@@ -38,6 +38,7 @@ from optuna.storages import BaseStorage
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning import _schema as schema
+from tuning._hold import hold
 from tuning._objective import aim_values, constraint_value, evaluate, suggest
 from tuning._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning._spec import StudySpec
@@ -554,6 +555,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             if stored.state == TrialState.COMPLETE:
                 state.complete += 1
                 streak = 0
+                hold(f"complete-{state.complete}")  # test-only
             elif outcome.error is None:
                 log(f"trial {stored.number} was not needed: the study already held {target} "
                     f"complete trials when it finished (another process got there first)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 import uuid
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import sqlalchemy
 import yaml
 
 from tests.conftest import missing
+from tuning._hold import HOLD_VARIABLE
 
 PG_URL = os.environ.get("GW_TUNE_TEST_PG", "postgresql+psycopg2://postgres@127.0.0.1:5432/test")
 
@@ -65,6 +67,22 @@ def gw_tune_subprocess(*args: str, cwd: Path, **kwargs) -> subprocess.Popen:
     """gw-tune in its own process (for kill and multi-process tests)."""
     return subprocess.Popen([sys.executable, "-m", "gw_tune.cli", *map(str, args)], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def held(phase: str, where: Path) -> tuple[dict[str, str], Path]:
+    """The environment of a run that holds at `phase` (`tuning._hold`, test-only), and the file
+    it creates when it gets there: wait for the file, act, delete it to let the run go on."""
+    file = where / f"hold-{phase}-{uuid.uuid4().hex[:8]}"
+    return {**os.environ, HOLD_VARIABLE: f"{phase}:{file}"}, file
+
+
+def wait_for(condition, proc: subprocess.Popen, timeout: float = 120.0, what: str = "") -> None:
+    """Poll `condition` until it holds, while `proc` runs."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert proc.poll() is None, f"gw-tune ended before {what}: {proc.communicate()}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
 
 
 def _connect(url: str) -> tuple[optuna.storages.RDBStorage | None, str]:

@@ -30,7 +30,7 @@ from tuning import load_study, signals_held
 from tuning._processes import STOP_SIGNALS, ending_pool
 from tuning._schema import SESSION_ENDED
 
-from .conftest import TINY, gw_tune_subprocess
+from .conftest import TINY, gw_tune_subprocess, held, wait_for
 from .test_workers import kill_mid_search, trials_of
 
 # Slow to build (8 large grids) and to run (T = 4000): windows wide enough to land a signal in.
@@ -52,14 +52,6 @@ def study_attrs(url: str, name: str) -> dict:
 
 def sessions(url: str, name: str) -> dict:
     return {k: v for k, v in study_attrs(url, name).items() if k.startswith("session:")}
-
-
-def wait_for(condition, proc: subprocess.Popen, timeout: float = 120.0, what: str = "") -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert proc.poll() is None, f"gw-tune ended before {what}: {proc.communicate()}"
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.02)
 
 
 def finish(args, cwd) -> tuple[int, str, str]:
@@ -106,17 +98,17 @@ def pid_gone(pid: int) -> bool:
 def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, request):
     """The issue's reproduction: Ctrl-C (SIGINT at its default) while the environments are built,
     kill -9 during a trial (which is lost: nothing RUNNING is left), then the same command
-    completes."""
+    completes. The run holds where each signal must land (`tuning._hold`): a SIGINT sent once
+    the session was recorded raced the build (from a warm cache the short trials could end
+    first)."""
     spec = load_study(str(write_study(suite=SLOW_START)))
     url = (request.getfixturevalue("pg_url") if where == "postgresql"
            else str(tmp_path / "s.journal"))
     args = ["--study", spec.path, "--trials", 8, "--storage", url, "-q"]
 
-    # An empty environment cache of its own: the other parameter's run has filled the shared one,
-    # and from a warm cache the 8 short trials can end before the signal arrives.
-    cold = {**os.environ, "GW_TUNE_ENV_CACHE": str(tmp_path / "envs")}
-    proc = gw_tune_subprocess(*args, cwd=tmp_path, env=cold)
-    wait_for(lambda: sessions(url, spec.name), proc, what="the session record")
+    env, hold = held("build", tmp_path)
+    proc = gw_tune_subprocess(*args, cwd=tmp_path, env=env)
+    wait_for(hold.exists, proc, what="the environments' build")
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and one_line_error(err).startswith("Error: interrupted")
@@ -307,22 +299,24 @@ def workers_of(url: str, name: str) -> list[int]:
 
 
 def two_workers_running(write_study, tmp_path, trials: int):
-    """gw-tune with 2 workers, once 2 trials are complete and the session lists its workers."""
+    """gw-tune with 2 workers, holding (`tuning._hold`) once its 2nd trial is complete, the session
+    listing its workers; (spec, url, args, proc, worker pids, the hold's file: delete it to let
+    the run go on)."""
     spec = load_study(str(write_study(suite={**SLOW_START, "draws": 2})))
     url = str(tmp_path / "parent.journal")
     args = ["--study", spec.path, "--trials", trials, "--workers", 2, "--storage", url, "-q"]
-    proc = gw_tune_subprocess(*args, cwd=tmp_path)
-    wait_for(lambda: sum(t.state == TrialState.COMPLETE for t in trials_of(url, spec.name)) >= 2
-             and len(sessions(url, spec.name)) == 1
-             and len(next(iter(sessions(url, spec.name).values()))["workers"]) == 3,
-             proc, what="two trials")
-    return spec, url, args, proc, workers_of(url, spec.name)
+    env, hold = held("complete-2", tmp_path)
+    proc = gw_tune_subprocess(*args, cwd=tmp_path, env=env)
+    wait_for(hold.exists, proc, what="two trials")
+    assert len(next(iter(sessions(url, spec.name).values()))["workers"]) == 3
+    return spec, url, args, proc, workers_of(url, spec.name), hold
 
 
 @pytest.mark.slow
 def test_sigterm_to_the_parent_stops_like_ctrl_c(write_study, tmp_path):
-    spec, url, args, proc, pids = two_workers_running(write_study, tmp_path, 60)
+    spec, url, args, proc, pids, hold = two_workers_running(write_study, tmp_path, 60)
     proc.terminate()  # SIGTERM to the parent only, as `timeout` and `kill PID` send it
+    hold.unlink()  # the signal is pending before the run can see the file gone
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and one_line_error(err).startswith("Error: interrupted"), err
     assert len(pids) == 2 and all(pid_gone(p) for p in pids)
@@ -361,16 +355,16 @@ def test_a_stop_signal_during_a_fork_is_held_then_delivered_not_lost():
         signal.signal(signal.SIGTERM, previous)
 
 
-def _late_runner_swallowing_sigterm(started) -> None:
+def _late_runner_swallowing_sigterm(started, mapped) -> None:
     # What a runner forked inside `signals_held` does until it has put back the real handlers:
     # the stand-in keeps a SIGTERM for the parent and the runner goes on. The second runner to
-    # start is late: the first has done every job by the time it looks for one.
+    # start is late: it waits until the first has done every job and the pool is ending.
     signal.signal(signal.SIGTERM, lambda *_: None)
     with started.get_lock():
         started.value += 1
         late = started.value == 2
     if late:
-        time.sleep(2)
+        mapped.wait(60)
 
 
 def test_a_finished_pool_ends_even_if_a_late_runner_swallowed_its_sigterm():
@@ -378,17 +372,19 @@ def test_a_finished_pool_ends_even_if_a_late_runner_swallowed_its_sigterm():
     sentinels with it) and waits for every runner: a late one in that window hung the
     confirmation race forever (two hosts racing at once, about 1 run in 30)."""
     context = multiprocessing.get_context("fork")
-    started = context.Value("i", 0)
-    pool = context.Pool(2, initializer=_late_runner_swallowing_sigterm, initargs=(started,))
+    started, mapped = context.Value("i", 0), context.Event()
+    pool = context.Pool(2, initializer=_late_runner_swallowing_sigterm,
+                        initargs=(started, mapped))
     results: list[list[int]] = []
 
     def run() -> None:
         with ending_pool(pool):
             results.append(pool.map(abs, [-1, -2, -3], chunksize=1))
+            mapped.set()  # the late runner goes on as the pool ends
 
     thread = threading.Thread(target=run, daemon=True)
     thread.start()
-    thread.join(30)
+    thread.join(60)
     alive = thread.is_alive()
     if alive:  # do not leave the runners behind
         for child in multiprocessing.active_children():
@@ -399,7 +395,7 @@ def test_a_finished_pool_ends_even_if_a_late_runner_swallowed_its_sigterm():
 
 @pytest.mark.slow
 def test_kill_9_of_the_parent_takes_the_workers_with_it(write_study, tmp_path):
-    spec, url, args, proc, pids = two_workers_running(write_study, tmp_path, 12)
+    spec, url, args, proc, pids, _ = two_workers_running(write_study, tmp_path, 12)
     proc.kill()
     proc.communicate()
     deadline = time.monotonic() + 10

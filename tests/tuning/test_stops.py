@@ -18,7 +18,7 @@ from tests.conftest import one_line_error
 from tuning import load_study
 from tuning._schema import SESSION_ENDED
 
-from .conftest import gw_tune_subprocess
+from .conftest import gw_tune_subprocess, held
 from .test_faults import (
     SLOW_START,
     assert_settled,
@@ -52,10 +52,10 @@ def test_sigterm_while_the_environments_are_built(write_study, tmp_path):
     """It killed the run with 143 and no message, and left the run's record without its end."""
     spec = load_study(str(write_study(suite=SLOW_START)))
     url = str(tmp_path / "s.journal")
-    cold = {**os.environ, "GW_TUNE_ENV_CACHE": str(tmp_path / "envs")}
+    env, hold = held("build", tmp_path)
     proc = gw_tune_subprocess("--study", spec.path, "--trials", 8, "--storage", url, "-q",
-                              cwd=tmp_path, env=cold)
-    wait_for(lambda: sessions(url, spec.name), proc, what="the session record")
+                              cwd=tmp_path, env=env)
+    wait_for(hold.exists, proc, what="the environments' build")
     proc.terminate()
     interrupted(proc)
     (record,) = sessions(url, spec.name).values()
@@ -106,8 +106,9 @@ def test_sigterm_during_the_report(searched, tmp_path):
 def test_a_killed_evaluator_is_one_line_naming_it(write_study, tmp_path):
     """What the out-of-memory killer does: SIGKILL to one evaluator. It ended with a bare
     `Connection reset by peer`, or with two lines whose counts disagreed."""
-    spec, url, args, proc, pids = two_workers_running(write_study, tmp_path, 12)
+    spec, url, args, proc, pids, hold = two_workers_running(write_study, tmp_path, 12)
     os.kill(pids[0], signal.SIGKILL)
+    hold.unlink()
     _, err = proc.communicate(timeout=120)
     line = one_line_error(err)
     assert proc.returncode == 1, err
@@ -137,9 +138,12 @@ def test_an_evaluator_killed_with_jobs_unread_is_evaluator_died(evaluators):
     """Jobs still unread in its pipe: the parent's read fails with ConnectionResetError."""
     from tuning._search import EvaluatorDied
 
-    for job in range(4):  # two each: one running, one unread
-        evaluators.submit(job, values())
     victim = evaluators.procs[0]
+    # Stopped, it reads nothing more: its two jobs stay unread (running, it could finish job 0
+    # before the kill: the runs take milliseconds from a warm environment cache).
+    os.kill(victim.pid, signal.SIGSTOP)
+    for job in range(4):  # two each
+        evaluators.submit(job, values())
     os.kill(victim.pid, signal.SIGKILL)
     with pytest.raises(EvaluatorDied) as died:
         evaluators.result(0)

@@ -14,7 +14,7 @@ from optuna.trial import TrialState
 from tuning import load_study
 from tuning._schema import worker_of
 
-from .conftest import gw_tune_subprocess
+from .conftest import gw_tune_subprocess, held, wait_for
 
 SLOWER = {"envs": ["ES100M100", "ES200M20"], "draws": 2, "iterations": 300, "seed": 5}
 
@@ -29,21 +29,16 @@ def trials_of(url: str, name: str) -> list[optuna.trial.FrozenTrial]:
 
 
 def kill_mid_search(args, cwd, url, name, min_complete=3, timeout=120.0):
-    """Start gw-tune and SIGKILL it once min_complete trials are stored, while it still searches
-    (its next trials are in flight: in its evaluators, not yet in the storage)."""
-    proc = gw_tune_subprocess(*args, cwd=cwd)
-    deadline = time.monotonic() + timeout
+    """Start gw-tune and SIGKILL it once it has stored the study's `min_complete`-th complete
+    trial and holds there (`tuning._hold`), still searching: its next trials are in flight, in
+    its evaluators, not yet in the storage."""
+    env, hold = held(f"complete-{min_complete}", cwd)
+    proc = gw_tune_subprocess(*args, cwd=cwd, env=env)
     try:
-        while time.monotonic() < deadline:
-            done = sum(t.state == TrialState.COMPLETE for t in trials_of(url, name))
-            if done >= min_complete:
-                assert proc.poll() is None, f"gw-tune ended before the kill: {proc.communicate()}"
-                os.kill(proc.pid, signal.SIGKILL)
-                proc.wait()
-                return
-            assert proc.poll() is None, f"gw-tune ended early: {proc.communicate()}"
-            time.sleep(0.02)
-        pytest.fail(f"{min_complete} complete trials not seen in time")
+        wait_for(hold.exists, proc, timeout, what=f"{min_complete} complete trials")
+        assert sum(t.state == TrialState.COMPLETE for t in trials_of(url, name)) == min_complete
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
     finally:
         if proc.poll() is None:
             proc.kill()
