@@ -27,6 +27,7 @@ from __future__ import annotations
 import copy
 import datetime
 import enum
+import functools
 import json
 import time
 from collections.abc import Collection
@@ -175,14 +176,20 @@ def _rows(template: FrozenTrial) -> list[tuple[Any, list[dict[str, Any]]]]:
     ]
 
 
-_COLUMNS: dict[Any, tuple[str, ...]] = {
-    models.TrialValueModel: ("objective", "value", "value_type"),
-    models.TrialParamModel: ("param_name", "param_value", "distribution_json"),
-    models.TrialUserAttributeModel: ("key", "value_json"),
-    models.TrialSystemAttributeModel: ("key", "value_json"),
-    models.TrialIntermediateValueModel: ("step", "intermediate_value", "intermediate_value_type"),
+_CHILDREN: dict[str, tuple[Any, tuple[str, ...], str]] = {
+    # key: (table, the columns `_rows` fills in insert order, the id Optuna reads them by)
+    "values": (models.TrialValueModel, ("objective", "value", "value_type"), "trial_value_id"),
+    "params": (models.TrialParamModel, ("param_name", "param_value", "distribution_json"),
+               "param_id"),
+    "user": (models.TrialUserAttributeModel, ("key", "value_json"), "trial_user_attribute_id"),
+    "system": (models.TrialSystemAttributeModel, ("key", "value_json"),
+               "trial_system_attribute_id"),
+    "steps": (models.TrialIntermediateValueModel,
+              ("step", "intermediate_value", "intermediate_value_type"),
+              "trial_intermediate_value_id"),
 }
-"""Each table's columns `_rows` fills, in the order they are inserted."""
+"""The tables of a trial's rows besides its own, as the write and the light read use them."""
+_COLUMNS = {model: columns for model, columns, _ in _CHILDREN.values()}
 
 
 def _plain(value: Any) -> Any:
@@ -231,12 +238,10 @@ class SamplerRows:
 
     def __init__(self, storage: RDBStorage, study_id: int, omit: Collection[str]) -> None:
         self.storage, self.study_id, self.omit = storage, study_id, tuple(omit)
-        self.trials: dict[int, FrozenTrial] = {}
-        """By trial id, every trial read, in id (= number) order."""
+        self._trials: dict[int, FrozenTrial] = {}  # by trial id, every trial read
         self._finished_up_to = -1  # every trial id up to it was finished when read
         self._unfinished: set[int] = set()
         self._written: dict[int, FrozenTrial] = {}  # finished, by this process, not yet read
-        self._dists: dict[str, BaseDistribution] = {}
 
     def wrote(self, trial: FrozenTrial) -> None:
         """A finished trial this process stored (its id set): the next read takes its rows
@@ -257,13 +262,13 @@ class SamplerRows:
             parts = self._parts(conn, [r.trial_id for r in rows if r.trial_id not in self._written])
         for r in rows:
             written = self._written.pop(r.trial_id, None)
-            self.trials[r.trial_id] = self._trial(r, parts) if written is None else \
+            self._trials[r.trial_id] = self._trial(r, parts) if written is None else \
                 self._own(written, r.number)
-        finished = {r.trial_id for r in rows if TrialState(r.state).is_finished()}
+        finished = {r.trial_id for r in rows if r.state.is_finished()}
         self._unfinished = (self._unfinished | {r.trial_id for r in rows}) - finished
         if finished:
             self._finished_up_to = max(self._finished_up_to, *finished)
-        return sorted(self.trials.values(), key=lambda trial: trial.number)
+        return sorted(self._trials.values(), key=lambda trial: trial.number)
 
     def complete_within(self, trial_id: int, number: int, target: int) -> tuple[bool, int]:
         """Complete the RUNNING trial `trial_id` (numbered `number`, its values stored) if fewer
@@ -298,10 +303,10 @@ class SamplerRows:
 
     def _parts(self, conn: Any, ids: list[int]) -> dict[str, dict[int, list[Any]]]:
         """The child rows of trials `ids`, table by table, grouped by trial id."""
-        parts: dict[str, dict[int, list[Any]]] = {k: {} for k in _PARTS}
+        parts: dict[str, dict[int, list[Any]]] = {k: {} for k in _CHILDREN}
         for start in range(0, len(ids), _CHUNK):
             chunk = ids[start:start + _CHUNK]
-            for key, (model, columns, order) in _PARTS.items():
+            for key, (model, columns, order) in _CHILDREN.items():
                 table = model.__table__
                 query = select(table.c.trial_id, *(table.c[c] for c in columns)).where(
                     table.c.trial_id.in_(chunk))
@@ -319,14 +324,13 @@ class SamplerRows:
             values[objective] = models.TrialValueModel.stored_repr_to_value(value, kind)
         params, dists = {}, {}
         for name, value, as_json in parts["params"].get(i, []):
-            dist = self._dists.get(as_json) or self._dists.setdefault(
-                as_json, distributions.json_to_distribution(as_json))
+            dist = _distribution(as_json)
             params[name], dists[name] = dist.to_external_repr(value), dist
         times = models.TrialModel()  # its properties turn the stored naive UTC into local time
         times._datetime_start_utc = row.datetime_start  # noqa: SLF001
         times._datetime_complete_utc = row.datetime_complete  # noqa: SLF001
         return FrozenTrial(
-            number=row.number, state=TrialState(row.state), value=None, values=values or None,
+            number=row.number, state=row.state, value=None, values=values or None,
             datetime_start=times.datetime_start, datetime_complete=times.datetime_complete,
             params=params, distributions=dists,
             user_attrs={k: json.loads(v) for k, v in parts["user"].get(i, [])},
@@ -337,15 +341,7 @@ class SamplerRows:
             trial_id=i)
 
 
-_PARTS: dict[str, tuple[Any, tuple[str, ...], str]] = {
-    # key: (table, columns after trial_id, the column Optuna orders them by)
-    "values": (models.TrialValueModel, ("objective", "value", "value_type"), "trial_value_id"),
-    "params": (models.TrialParamModel, ("param_name", "param_value", "distribution_json"),
-               "param_id"),
-    "user": (models.TrialUserAttributeModel, ("key", "value_json"), "trial_user_attribute_id"),
-    "system": (models.TrialSystemAttributeModel, ("key", "value_json"),
-               "trial_system_attribute_id"),
-    "steps": (models.TrialIntermediateValueModel,
-              ("step", "intermediate_value", "intermediate_value_type"),
-              "trial_intermediate_value_id"),
-}
+@functools.cache
+def _distribution(as_json: str) -> BaseDistribution:
+    """A stored distribution (a study has one per parameter: parsed once)."""
+    return distributions.json_to_distribution(as_json)
