@@ -26,6 +26,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from agent import METRICS, Params, prepare_environments, run_suite, usable_cores, warm_up
 from tuning import _schema as schema
+from tuning._hold import hold
 from tuning._processes import die_with_parent, ending_pool, signals_held
 from tuning._schema import Pick, race_blocks, runs_frame, stored_pick, trial_params
 from tuning._spec import CONFIRM_FIRST_DRAW, DEATH_AGGREGATES, ConfigError, ConfirmSpec, StudySpec
@@ -439,6 +440,7 @@ def _run_block(spec: StudySpec, study: optuna.Study, race: Race,
     frames = _map(_block_runs, jobs)
     runs = {str(e.trial): frame for e, frame in zip(race.alive, frames, strict=True)}
     schema.write_race_block(study, race.id, number, {"draws": [draws[0], draws[-1]], "runs": runs})
+    hold(f"block-{number}")  # test-only
 
 
 def _block_runs(job: tuple[StudySpec, Params, int, int]) -> dict[str, list[Any]]:

@@ -9,6 +9,7 @@ a hold point is one environment lookup. The phases:
                  not started: a stop here must still end the session)
     complete-N   the search has just stored the study's N-th complete trial (this process's
                  count), with the trials after it in flight in the evaluators
+    block-N      the confirmation race has just stored its block N
 """
 
 from __future__ import annotations

@@ -8,7 +8,6 @@ import math
 import re
 import shutil
 import signal
-import time
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +29,7 @@ from tuning import (
 from tuning._confirm import RULES, race_blocks, replay, select_candidates, verdict
 from tuning._stats import holm, over_limit_p, paired, rate_bounds
 
-from .conftest import TINY, gw_tune_subprocess
+from .conftest import TINY, gw_tune_subprocess, held, wait_for
 
 SEARCH = {**TINY["search"],
           "lambda_l": {"type": "float", "low": 0.0, "high": 0.5},
@@ -130,12 +129,10 @@ def test_kill_mid_race_resumes_without_repeating_blocks(tmp_path):
     run_study(spec, storage_url=storage, trials=6)
     shutil.copy(storage, tmp_path / "copy.journal")  # for an uninterrupted race to compare with
 
-    proc = gw_tune_subprocess("confirm", "--study", "race", "--storage", storage, cwd=tmp_path)
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        if any(key.endswith(":block:2") for key in load(open_storage(storage), "race").user_attrs):
-            break
-        time.sleep(0.05)
+    env, hold = held("block-2", tmp_path)  # the race holds once it has stored block 2
+    proc = gw_tune_subprocess("confirm", "--study", "race", "--storage", storage, cwd=tmp_path,
+                              env=env)
+    wait_for(hold.exists, proc, what="block 2")
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     study = load(open_storage(storage), "race")

@@ -25,7 +25,6 @@ from .test_faults import (
     complete_values,
     finish,
     sessions,
-    study_attrs,
     two_workers_running,
     wait_for,
 )
@@ -80,9 +79,9 @@ def test_sigterm_during_the_confirmation_race(command, searched, tmp_path):
     path, name, url = searched
     args = (["--study", path, "--trials", 3] if command == "run"
             else ["confirm", "--study", name])
-    proc = gw_tune_subprocess(*args, "--storage", url, "-q", cwd=tmp_path)
-    wait_for(lambda: any(k.startswith("race:") for k in study_attrs(url, name)), proc,
-             what="the race's start")
+    env, hold = held("block-1", tmp_path)  # the race holds once it has stored block 1
+    proc = gw_tune_subprocess(*args, "--storage", url, "-q", cwd=tmp_path, env=env)
+    wait_for(hold.exists, proc, what="the race's first block")
     proc.terminate()
     assert "confirmation" in interrupted(proc)
     code, out, err = finish(["confirm", "--study", name, "--storage", url, "-q"], tmp_path)
