@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections.abc import Callable
 
 import optuna
 
@@ -24,19 +25,20 @@ def optuna_version() -> str:
     return str(optuna.__version__)
 
 
-def use_speedups(tested: tuple[str, ...], *, importable: bool = True) -> bool:
+def use_speedups(tested: tuple[str, ...], importable: Callable[[], bool]) -> bool:
     """True to build gw-tune's speedups: the installed Optuna is one of `tested` (or the user
-    forced them with `GW_TUNE_STOCK_OPTUNA=0`) and their private imports succeeded
-    (`importable`). Otherwise False, after one `warning:` line per process saying why."""
+    forced them with `GW_TUNE_STOCK_OPTUNA=0`) and their modules import (`importable`, asked
+    last: Optuna's private names may have moved). Otherwise False, after one `warning:` line per
+    process saying why."""
     choice = os.environ.get(STOCK_VARIABLE, "").strip()
     version = optuna_version()
     if choice == "1":
         reason = f"{STOCK_VARIABLE}=1 is set (unset it to use them)"
-    elif not importable:
-        reason = f"Optuna {version} has moved the internals they use"
     elif version not in tested and choice != "0":
         reason = (f"Optuna {version} is not a version they were tested on "
                   f"({', '.join(tested)}; {STOCK_VARIABLE}=0 uses them anyway)")
+    elif not importable():
+        reason = f"Optuna {version} has moved the internals they use"
     else:
         return True
     _warn_once(f"gw-tune's Optuna speedups are off: {reason}; using Optuna {version}'s own "

@@ -23,19 +23,26 @@ try:  # already loaded by `import optuna` (its TPESampler): costs nothing
     from optuna.samplers._tpe import probability_distributions as optuna_distributions
     from optuna.samplers._tpe import sampler as optuna_tpe
     from optuna.study import _multi_objective as optuna_multi_objective
-except ImportError:  # a release that moved them: the stock path
-    IMPORTABLE = False
-else:
-    IMPORTABLE = True
+except ImportError:  # a release that moved them: `tuning._tpe` cannot import, the stock path
+    pass
 
-__all__ = ["IMPORTABLE", "TESTED_OPTUNA", "optuna_distributions", "optuna_erf",
+__all__ = ["TESTED_OPTUNA", "optuna_distributions", "optuna_erf",
            "optuna_multi_objective", "optuna_parzen_estimator", "optuna_tpe", "optuna_truncnorm",
            "speedups", "tpe_sampler"]
 
 
 def speedups() -> bool:
     """Whether the TPE speedups run (a tested Optuna, not turned off)."""
-    return use_speedups(TESTED_OPTUNA, importable=IMPORTABLE)
+    return use_speedups(TESTED_OPTUNA, _importable)
+
+
+def _importable() -> bool:
+    """`tuning._tpe` imports: Optuna still has every private name it and `tuning._parzen` use."""
+    try:
+        import tuning._tpe  # noqa: F401
+    except (ImportError, AttributeError):
+        return False
+    return True
 
 
 def tpe_sampler(**options: Any) -> optuna.samplers.TPESampler:

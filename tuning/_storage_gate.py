@@ -43,9 +43,9 @@ def __getattr__(name: str) -> Any:
 
 
 def _importable() -> bool:
+    """`tuning._rdb` imports: Optuna still has every private name it uses."""
     try:
-        for name in _RDB_NAMES:
-            __getattr__(name)
+        import tuning._rdb  # noqa: F401
     except (ImportError, AttributeError):
         return False
     return True
@@ -53,7 +53,7 @@ def _importable() -> bool:
 
 def speedups() -> bool:
     """Whether the RDB speedups run (a tested Optuna, not turned off)."""
-    return use_speedups(TESTED_OPTUNA, importable=_importable())
+    return use_speedups(TESTED_OPTUNA, _importable)
 
 
 def rdb_storage(url: str, **kwargs: Any) -> optuna.storages.RDBStorage:

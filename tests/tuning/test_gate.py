@@ -29,6 +29,8 @@ UNTESTED = "5.99.0"
 CLI = """import sys, runpy, optuna
 optuna.__version__ = sys.argv.pop(1)
 if sys.argv.pop(1) == "moved":
+    import optuna.samplers._tpe as tpe
+    del tpe.parzen_estimator
     sys.modules["optuna.samplers._tpe.parzen_estimator"] = None
 runpy.run_module("gw_tune.cli", run_name="__main__")
 """
@@ -135,7 +137,7 @@ def test_the_gate_opens_only_on_a_tested_optuna(variable, version, importable, s
         monkeypatch.setenv(STOCK_VARIABLE, variable)
     monkeypatch.setattr(optuna, "__version__", "5.1.0" if version == "tested" else version)
     if speedups:
-        assert use_speedups(("5.1.0",), importable=importable)
+        assert use_speedups(("5.1.0",), lambda: importable)
     else:
         with pytest.warns(StockOptunaWarning):
-            assert not use_speedups(("5.1.0",), importable=importable)
+            assert not use_speedups(("5.1.0",), lambda: importable)
