@@ -25,8 +25,8 @@ from optuna.trial import FrozenTrial, TrialState
 
 from tuning.samplers import _parzen, _tpe
 from tuning.samplers._tpe import TPESampler, nondomination_rank
-from tuning.storages._rdb import BulkRDBStorage, SamplerRows, ahead_of
-from tuning.storages._trials import RDBTrialStore, TrialStore
+from tuning.storages._rdb import BulkRDBStorage, SamplerRows
+from tuning.storages._trials import RDBTrialStore, TrialStore, ahead_of
 
 
 def _drive(sampler: optuna.samplers.BaseSampler, directions: list[str], n: int) -> list[dict]:

@@ -23,6 +23,7 @@ import pandas as pd
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import METRICS, Params, prepare_environments, run_suite, usable_cores, warm_up
+from tuning._hold import hold
 from tuning.search import (
     Paired,
     forked_map,
@@ -443,6 +444,7 @@ def _run_block(spec: StudySpec, study: optuna.Study, race: Race,
     frames = _map(_block_runs, jobs)
     runs = {str(e.trial): frame for e, frame in zip(race.alive, frames, strict=True)}
     schema.write_race_block(study, race.id, number, {"draws": [draws[0], draws[-1]], "runs": runs})
+    hold(f"block-{number}")  # test-only
 
 
 def _block_runs(job: tuple[StudySpec, Params, int, int]) -> dict[str, list[Any]]:

@@ -6,7 +6,7 @@ import optuna
 
 from tuning.samplers._handover import Handover, gp_sampler
 from tuning.samplers._oat import oat_sampler
-from tuning.samplers._tpe import TPESampler
+from tuning.samplers._tpe_gate import tpe_sampler
 from tuning.spec import ConfigError, SamplerSpec, StudySpec
 
 
@@ -21,7 +21,7 @@ def build_sampler(spec: SamplerSpec, seed: int,
         return oat_sampler(study)  # seeded by the study, so a resumed study draws the same
     try:
         if spec.name == "tpe":
-            return TPESampler(**{"multivariate": True, **options}, seed=seed)
+            return tpe_sampler(**{"multivariate": True, **options}, seed=seed)
         if spec.name == "nsga2":
             return optuna.samplers.NSGAIISampler(**options, seed=seed)
         if spec.name == "random":
@@ -30,7 +30,7 @@ def build_sampler(spec: SamplerSpec, seed: int,
         gp = gp_sampler(options, seed)
         if spec.until is None:
             return gp
-        return Handover(gp, TPESampler(multivariate=True, seed=seed), spec.until)
+        return Handover(gp, tpe_sampler(multivariate=True, seed=seed), spec.until)
     except TypeError as exc:
         raise ConfigError(f"`sampler.options`: {exc}") from None
 

@@ -19,6 +19,7 @@ from optuna.study import StudyDirection
 from optuna.trial import FrozenTrial, TrialState
 
 from agent import Params, kernel_ready, prepare_environments, usable_cores, warm_up
+from tuning._hold import hold
 from tuning.samplers import build_sampler, require_torch, start_values
 from tuning.search._processes import STOP_SIGNALS, signals_held
 from tuning.search._provenance import provenance
@@ -260,6 +261,7 @@ def _warm_environments(spec: StudySpec, log: Callable[[str], None]) -> None:
     """Build every environment once here, so forked evaluators share them (copy-on-write), and
     load the compiled kernel; on a fresh install numba compiles it meanwhile in a process of its
     own (into its on-disk cache, which this process then loads), alongside the building."""
+    hold("build")  # test-only
     t0 = time.perf_counter()
     compiling = _compile_aside()
     prepare_environments(spec.suite.envs, seed=spec.suite.seed, draws=range(spec.suite.draws))

@@ -37,6 +37,7 @@ from typing import Any
 import optuna
 from optuna.trial import FrozenTrial, TrialState
 
+from tuning._hold import hold
 from tuning.search._objective import aim_values, constraint_value, evaluate, suggest
 from tuning.search._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning.spec import ConfigError, StudySpec
@@ -591,6 +592,7 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
             if stored.state == TrialState.COMPLETE:
                 state.complete += 1
                 streak = 0
+                hold(f"complete-{state.complete}")  # test-only
             elif outcome.error is None:
                 log(f"trial {stored.number} was not needed: the study already held {target} "
                     f"complete trials when it finished (another process got there first)")

@@ -4,26 +4,28 @@ The loop reads the study's trials for its sampler every second, writes each fini
 write, completes a trial only within the study's count, claims enqueued trials and keeps their
 heartbeat. `TrialStore` does all of it through Optuna's public storage API (a journal, any other
 storage); `RDBTrialStore` reads and completes with its own few statements on gw-tune's RDB storage
-(`_rdb`). Optuna's names for these (a trial's id, the study's storage object, the heartbeat's
-base class) are used here and nowhere in the loop.
+(`_rdb`, only where `_rdb_gate` opened it). Optuna's names for these (a trial's id, the study's
+storage object) are used here and nowhere in the loop.
 """
 
 from __future__ import annotations
 
 import copy
 import warnings
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import optuna
 from optuna.distributions import BaseDistribution
 from optuna.storages import BaseStorage
-from optuna.storages._heartbeat import BaseHeartbeat
 from optuna.trial import FrozenTrial, TrialState
 
 from tuning.storages import _schema as schema
-from tuning.storages._rdb import BulkRDBStorage, SamplerRows, ahead_of
+from tuning.storages._rdb_gate import light_rows
 from tuning.storages._runfile import RunFile
 from tuning.storages._storage import run_file
+
+if TYPE_CHECKING:
+    from tuning.storages._rdb import SamplerRows
 
 
 def trial_id(trial: FrozenTrial) -> int:
@@ -131,21 +133,30 @@ class TrialStore:
                 warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
                 optuna.storages.fail_stale_trials(self.study)
 
-    def _beating(self) -> BaseHeartbeat | None:
+    def _beating(self) -> _Heartbeat | None:
         """The storage, if it keeps a heartbeat."""
         storage = self.storage
-        if isinstance(storage, BaseHeartbeat) and storage.get_heartbeat_interval() is not None:
+        if isinstance(storage, _Heartbeat) and storage.get_heartbeat_interval() is not None:
             return storage
         return None
+
+
+@runtime_checkable
+class _Heartbeat(Protocol):
+    """Optuna's heartbeat methods (its RDB storage and the cache around it have them)."""
+
+    def record_heartbeat(self, trial_id: int) -> None: ...
+
+    def get_heartbeat_interval(self) -> int | None: ...
 
 
 class RDBTrialStore(TrialStore):
     """On gw-tune's RDB storage: light reads (no per-run metrics, not back what it wrote) and a
     conditional update to complete within the count (`_rdb.SamplerRows`)."""
 
-    def __init__(self, study: optuna.Study, backend: BulkRDBStorage) -> None:
+    def __init__(self, study: optuna.Study, rows: SamplerRows) -> None:
         super().__init__(study)
-        self.rows = SamplerRows(backend, self.study_id, omit=schema.RESULT_ATTRS)
+        self.rows = rows
 
     def read(self) -> list[FrozenTrial]:
         return self.rows.read()
@@ -159,6 +170,14 @@ class RDBTrialStore(TrialStore):
 
 def trial_store(study: optuna.Study, storage: BaseStorage) -> TrialStore:
     """The search loop's store for `study`, opened on `storage` (`open_storage`'s)."""
-    if isinstance(storage, BulkRDBStorage):
-        return RDBTrialStore(study, storage)
-    return TrialStore(study)
+    plain = TrialStore(study)
+    rows = light_rows(storage, plain.study_id, omit=schema.RESULT_ATTRS)
+    return plain if rows is None else RDBTrialStore(study, rows)
+
+
+def ahead_of(trials: list[FrozenTrial], number: int) -> tuple[int, int]:
+    """How many of `trials` numbered before `number` are complete or being completed (RUNNING
+    with their values stored: another host's near the count), and how many are complete."""
+    before = sum(t.number < number and (t.state == TrialState.COMPLETE or (
+        t.state == TrialState.RUNNING and t.values is not None)) for t in trials)
+    return before, sum(t.state == TrialState.COMPLETE for t in trials)
