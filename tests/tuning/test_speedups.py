@@ -25,6 +25,7 @@ from optuna.trial import FrozenTrial, TrialState
 
 from tuning.samplers import _parzen, _tpe
 from tuning.samplers._tpe import TPESampler, nondomination_rank
+from tuning.storages import schema
 from tuning.storages._rdb import BulkRDBStorage, SamplerRows
 from tuning.storages._trials import RDBTrialStore, TrialStore, ahead_of
 
@@ -336,7 +337,8 @@ def test_a_trial_is_completed_only_within_the_count(reads, rdb_url):
     bulk, plain = BulkRDBStorage(rdb_url), RDBStorage(rdb_url)
     study = _study(bulk)
     loaded = optuna.load_study(study_name=bulk.get_study_name_from_id(study), storage=bulk)
-    rows = RDBTrialStore(loaded, bulk) if reads == "light" else TrialStore(loaded)
+    light = SamplerRows(bulk, study, omit=schema.RESULT_ATTRS)
+    rows = RDBTrialStore(loaded, light) if reads == "light" else TrialStore(loaded)
     pending = copy.copy(TEMPLATES[0])
     pending.state, pending.datetime_complete = TrialState.RUNNING, None
     try:
