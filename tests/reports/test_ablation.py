@@ -14,10 +14,10 @@ import pytest
 from scipy import stats
 
 from agent import ABLATIONS, Params, run_suite
-from reports import ablate, choose
+from reports import ablate
 from reports._ablation_page import REPORT_DRAWS
 from tests.conftest import one_line_error
-from tuning import HOLDOUT_FIRST_DRAW, holm, holm_adjusted, stored_spec, trial_params
+from tuning import HOLDOUT_FIRST_DRAW, choose, holm, holm_adjusted, stored_spec, trial_params
 
 ENVS = ("ES20M5", "ES20M20")
 PARAMS = Params.preset("paper-final").replace(iterations=60)
@@ -165,7 +165,7 @@ def test_ablate_usage_errors_are_one_line_exit_2(cli, tmp_path, args, message):
 
 
 def test_ablate_a_studys_pick(made, cli, tmp_path):
-    """--study: the pick (`reports.choose`), in the study's environments, T and suite seed."""
+    """--study: the pick (`tuning.choose`), in the study's environments, T and suite seed."""
     code, out, _ = cli("ablate", "--study", made.name, "--storage", made.url, "--draws", 2,
                        "--format", "json", "-q", "--variants", "no-feeling")
     assert code == 0
