@@ -28,7 +28,9 @@ from tuning import StudySpec, load_study, run_study
 def near_free(name: str) -> StudySpec:
     """The final study with `iterations: 2`: 180 runs of 2 steps, a near-free objective."""
     spec = load_study("final")
-    return dataclasses.replace(spec, name=name, suite=dataclasses.replace(spec.suite, iterations=2))
+    # fixed.iterations too: a stored study's file must read back (its T agrees with the suite's)
+    return dataclasses.replace(spec, name=name, suite=dataclasses.replace(spec.suite, iterations=2),
+                               fixed=spec.fixed.replace(iterations=2))
 
 
 def measure(storage: str, trials: int) -> dict[str, float]:
