@@ -4,11 +4,18 @@ session's own environment cache."""
 from __future__ import annotations
 
 import os
+import signal
 from typing import NoReturn
 
 import pytest
 
 from gw_tune.cli import main
+
+# A shell without job control starts a background command (`pytest &`, a CI step run that way)
+# with SIGINT ignored, and an ignored signal stays ignored across exec: every gw-tune the Ctrl-C
+# tests start would ignore theirs. A handler here (not inherited) gives the children the default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def in_ci() -> bool:
