@@ -61,8 +61,7 @@ def replacing_folder(path: Path, ours: Callable[[Path], bool]) -> Iterator[Path]
                             f"to replace it (remove it or choose another folder)")
     path.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale(path)
-    work = Path(tempfile.mkdtemp(prefix=f"{_temp_prefix(path)}{os.getpid()}.", suffix=".tmp",
-                                 dir=path.parent))
+    work = _temp_folder(path)
     try:
         os.chmod(work, 0o777 & ~_umask())  # mkdtemp makes 0700; outputs are ordinary folders
         yield work
@@ -81,6 +80,12 @@ def _temp_prefix(path: Path) -> str:
     return f".{path.name}."
 
 
+def _temp_folder(path: Path) -> Path:
+    """A new empty folder beside `path`, named so `_remove_stale` knows its process."""
+    return Path(tempfile.mkdtemp(prefix=f"{_temp_prefix(path)}{os.getpid()}.", suffix=".tmp",
+                                 dir=path.parent))
+
+
 def _remove_stale(path: Path) -> None:
     """Delete the temporary folders beside `path` whose process has ended (a kill -9)."""
     prefix = _temp_prefix(path)
@@ -96,7 +101,7 @@ def _alive(pid: int) -> bool:
     except ProcessLookupError:
         return False
     except PermissionError:  # another user's
-        return True
+        pass
     return True
 
 
@@ -125,8 +130,7 @@ def _swap(new: Path, path: Path) -> bool:
             raise
     if _exchange(new, path):
         return True
-    aside = Path(tempfile.mkdtemp(prefix=f"{_temp_prefix(path)}{os.getpid()}.", suffix=".tmp",
-                                  dir=path.parent))
+    aside = _temp_folder(path)
     os.replace(path, aside)  # an empty folder replaced by the old one
     os.rename(new, path)
     os.rename(aside, new)

@@ -28,7 +28,6 @@ import multiprocessing
 import os
 import signal
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from multiprocessing.connection import Connection, wait
@@ -41,7 +40,15 @@ from tuning._hold import hold
 from tuning.search._objective import aim_values, constraint_value, evaluate, suggest
 from tuning.search._processes import STOP_SIGNALS, die_with_parent, signals_held
 from tuning.spec import ConfigError, StudySpec
-from tuning.storages import MAX_RETRIES, TrialStore, schema, set_trial_id, trial_id, worker_id
+from tuning.storages import (
+    MAX_RETRIES,
+    TrialStore,
+    schema,
+    set_trial_id,
+    trial_id,
+    warn,
+    worker_id,
+)
 
 SYNC_INTERVAL = 1.0
 """Seconds between reads of the storage for other processes' trials (and enqueued ones)."""
@@ -126,10 +133,6 @@ STOP_WAIT_VAR = "GW_TUNE_STOP_WAIT"
 how long an evaluator may send nothing before it is killed as stuck."""
 SILENCE_TRIALS = 10  # the warning's silence, in median trial times (the floor if longer)
 _POLL = 1.0  # seconds between looks at the evaluators' silence while a result is waited for
-
-
-def _warn(message: str) -> None:
-    print(f"warning: {message}", file=sys.stderr, flush=True)
 
 
 def seconds_from_env(name: str, default: float) -> float:
@@ -245,7 +248,7 @@ class Evaluators:
                 self._abandon(i, silent)
             elif i not in self.warned and self.walls and silent > self._silence_limit():
                 self.warned.add(i)
-                _warn(f"evaluator process {self.procs[i].pid} has sent nothing for {silent:.0f} s "
+                warn(f"evaluator process {self.procs[i].pid} has sent nothing for {silent:.0f} s "
                      f"(the median trial takes {statistics.median(self.walls):.1f} s): stopped "
                      f"or hung? Every later trial waits for it; Ctrl-C or SIGTERM ends the run, "
                      f"killing it after {self.stop_wait:.0f} s")

@@ -2,7 +2,8 @@
 
 - `_storage`: opening a storage from a URL or journal path (`open_storage`), and worker liveness
   (`worker_id`, `reap_dead_trials`: trials of dead processes failed and queued again).
-- `_journal`: the journal file guarded against torn and damaged writes; `_runfile`: the per-run
+- `_journal`: the journal file guarded against torn and damaged writes (and `warn`, the
+  `warning:` line every part of the search prints); `_runfile`: the per-run
   columns kept in a file beside it.
 - `_rdb`: the RDB storage with one write per finished trial and light reads for the sampler.
 - `_trials`: the stored study as the search loop uses it (`trial_store`): the sampler's reads,
@@ -24,6 +25,7 @@ from tuning._lazy import lazy_exports
 _PUBLIC = {
     "_storage": ("DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
                  "reap_dead_trials", "run_file", "worker_id"),
+    "_journal": ("warn",),
     "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "snapshot",
                  "summary"),
     "_schema": ("schema", "NotAGwTuneStudy", "Pick", "aggregates", "baseline_name",
@@ -37,9 +39,9 @@ _PUBLIC = {
 
 __all__ = [
     "DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
-    "reap_dead_trials", "run_file", "worker_id", "StudyNotFound", "feasible", "list_studies",
-    "load", "metric_names", "snapshot", "summary", "schema", "NotAGwTuneStudy", "Pick",
-    "aggregates",
+    "reap_dead_trials", "run_file", "worker_id", "warn", "StudyNotFound", "feasible",
+    "list_studies", "load", "metric_names", "snapshot", "summary", "schema", "NotAGwTuneStudy",
+    "Pick", "aggregates",
     "baseline_name", "baseline_trial", "baseline_trials", "benchmark_record", "fail_reason",
     "is_surplus", "latest_holdout", "race_blocks", "runs_frame", "stored_fingerprint",
     "stored_holdout", "stored_pick", "stored_provenance", "stored_spec", "trial_params",
@@ -60,6 +62,7 @@ if TYPE_CHECKING:
         snapshot,
         summary,
     )
+    from tuning.storages._journal import warn
     from tuning.storages._schema import (
         NotAGwTuneStudy,
         Pick,

@@ -13,6 +13,7 @@ from optuna.trial import FrozenTrial, TrialState
 from agent import did_you_mean
 from tuning.spec import ConfigError, check_name
 from tuning.storages import _schema as schema
+from tuning.storages._trials import trial_id
 
 
 class StudyNotFound(LookupError):
@@ -26,7 +27,7 @@ class _TrialsOnce:
     def __init__(self, storage: optuna.storages.BaseStorage, study_id: int) -> None:
         self._inner, self._study_id = storage, study_id
         self._trials = storage.get_all_trials(study_id, deepcopy=False)
-        self._by_id = {t._trial_id: t for t in self._trials}  # noqa: SLF001
+        self._by_id = {trial_id(t): t for t in self._trials}
 
     def get_all_trials(self, study_id: int, deepcopy: bool = True,
                        states: Container[TrialState] | None = None) -> list[FrozenTrial]:
