@@ -33,8 +33,12 @@ from tuning.storages._schema import SESSION_ENDED
 from .conftest import TINY, gw_tune_subprocess, held, wait_for
 from .test_workers import kill_mid_search, trials_of
 
-# Slow to build (8 large grids) and to run (T = 4000): windows wide enough to land a signal in.
+# Slow to build (8 large grids) and to run (T = 4000): a job still running when a test acts on
+# its evaluator without a hold point (tests/tuning/test_stops.py's pool tests).
 SLOW_START = {"envs": ["ES200M100"], "draws": 8, "iterations": 4000, "seed": 7}
+HELD = {"envs": ["ES20M5", "ES100M20"], "draws": 2, "iterations": 300, "seed": 7}
+"""For runs a test stops at a hold point (`tuning._hold`): the signal lands in the phase it is
+meant for however fast the run, so small worlds and short trials do."""
 
 
 def storage_of(url: str) -> optuna.storages.BaseStorage:
@@ -101,7 +105,7 @@ def test_interrupted_start_then_kill_then_resume(where, write_study, tmp_path, r
     completes. The run holds where each signal must land (`tuning._hold`): a SIGINT sent once
     the session was recorded raced the build (from a warm cache the short trials could end
     first)."""
-    spec = load_study(str(write_study(suite=SLOW_START)))
+    spec = load_study(str(write_study(suite=HELD)))
     url = (request.getfixturevalue("pg_url") if where == "postgresql"
            else str(tmp_path / "s.journal"))
     args = ["--study", spec.path, "--trials", 8, "--storage", url, "-q"]
@@ -268,26 +272,36 @@ def test_a_worker_in_another_pid_namespace_is_not_judged_dead(tmp_path):
 
 @pytest.mark.slow
 def test_host_and_pid_namespace_share_one_postgresql_study(write_study, tmp_path, pg_url):
-    """The issue's reproduction: gw-tune inside `unshare --pid` and on the host, one database."""
+    """The issue's reproduction: gw-tune inside `unshare --pid` and on the host, one database.
+    The host's run holds after its first trial with its next ones in flight (RUNNING in the
+    database, their pids alive but invisible from inside) while the run inside does the rest."""
     if shutil.which("unshare") is None:
         pytest.skip("no unshare(1)")
-    spec = load_study(str(write_study(suite={**SLOW_START, "draws": 3, "iterations": 3000})))
+    spec = load_study(str(write_study(suite=HELD)))
     args = [sys.executable, "-m", "gw_tune.cli", "--study", spec.path, "--trials", "16",
             "--storage", pg_url, "-q"]
     repo = Path(__file__).resolve().parents[2]
-    first = gw_tune_subprocess(*args[3:], cwd=tmp_path)
-    wait_for(lambda: sum(t.state == TrialState.COMPLETE for t in trials_of(pg_url, spec.name)) >= 1,
-             first, what="the first trial")
-    inside = subprocess.Popen(["unshare", "--pid", "--fork", "--mount-proc", *args], cwd=tmp_path,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                              env={**os.environ, "PYTHONPATH": str(repo)})
-    for proc in (first, inside):
-        _, err = proc.communicate(timeout=600)
-        assert proc.returncode == 0, err
+    env, hold = held("complete-1", tmp_path)
+    first = gw_tune_subprocess(*args[3:], cwd=tmp_path, env=env)
+    try:
+        wait_for(hold.exists, first, what="the first trial")
+        assert any(t.state == TrialState.RUNNING for t in trials_of(pg_url, spec.name))
+        inside = subprocess.run(["unshare", "--pid", "--fork", "--mount-proc", *args],
+                                cwd=tmp_path, capture_output=True, text=True, timeout=600,
+                                env={**os.environ, "PYTHONPATH": str(repo)})
+        assert inside.returncode == 0, inside.stderr
+    finally:
+        hold.unlink(missing_ok=True)
+    _, err = first.communicate(timeout=600)
+    assert first.returncode == 0, err
     trials = trials_of(pg_url, spec.name)
     died = [t.number for t in trials if "died" in str(t.user_attrs.get("fail_reason", ""))]
     assert died == [], "a live worker's trial was failed as dead"
-    assert 16 <= sum(t.state == TrialState.COMPLETE for t in trials) <= 17
+    workers = len(next(iter(sessions(pg_url, spec.name).values()))["workers"]) - 1
+    assert 16 <= sum(t.state == TrialState.COMPLETE for t in trials) <= 16 + workers
+    assert not any(t.state == TrialState.RUNNING for t in trials)
+    assert all("surplus" in t.user_attrs.get("fail_reason", "")  # the held run's, once 16 were in
+               for t in trials if t.state == TrialState.FAIL)
 
 
 # ------------------------------------------------------------------- 4: stopping the parent
@@ -302,7 +316,7 @@ def two_workers_running(write_study, tmp_path, trials: int):
     """gw-tune with 2 workers, holding (`tuning._hold`) once its 2nd trial is complete, the session
     listing its workers; (spec, url, args, proc, worker pids, the hold's file: delete it to let
     the run go on)."""
-    spec = load_study(str(write_study(suite={**SLOW_START, "draws": 2})))
+    spec = load_study(str(write_study(suite=HELD)))
     url = str(tmp_path / "parent.journal")
     args = ["--study", spec.path, "--trials", trials, "--workers", 2, "--storage", url, "-q"]
     env, hold = held("complete-2", tmp_path)

@@ -22,6 +22,7 @@ from tuning.storages._schema import ATTR_FAIL, ATTR_RESULT, ATTR_WORKER, SESSION
 
 from .conftest import TINY, gw_tune_subprocess, held
 from .test_faults import (
+    HELD,
     SLOW_START,
     assert_settled,
     complete_values,
@@ -52,7 +53,7 @@ def interrupted(proc) -> str:
 @pytest.mark.slow
 def test_sigterm_while_the_environments_are_built(write_study, tmp_path):
     """It killed the run with 143 and no message, and left the run's record without its end."""
-    spec = load_study(str(write_study(suite=SLOW_START)))
+    spec = load_study(str(write_study(suite=HELD)))
     url = str(tmp_path / "s.journal")
     env, hold = held("build", tmp_path)
     proc = gw_tune_subprocess("--study", spec.path, "--trials", 8, "--storage", url, "-q",
