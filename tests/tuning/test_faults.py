@@ -655,6 +655,21 @@ def test_two_hosts_started_at_once_draw_different_seeds(write_study, tmp_path, p
 
 # ------------------------------------------------------------------- 10: smaller ones
 
+def test_plain_optuna_writes_to_a_gw_tune_journal_without_waiting_for_a_stale_lock(
+        write_study, journal, cli):
+    """gw-tune's flock file was `JOURNAL.lock`, the path of Optuna's own lock file: left behind
+    after every run, it made each write of plain Optuna wait its 30 s grace period and then
+    delete the file a running gw-tune may hold."""
+    path = write_study()
+    assert cli("--study", path, "--trials", 1, "--storage", journal, "-q", "--no-confirm")[0] == 0
+    assert not Path(f"{journal}.lock").exists()
+    study = optuna.load_study(study_name=yaml.safe_load(path.read_text())["name"],
+                              storage=storage_of(journal))
+    study.set_user_attr("note", "written by plain Optuna")
+    assert not Path(f"{journal}.lock").exists()  # Optuna's lock, taken and released
+    assert cli("--study", path, "--trials", 2, "--storage", journal, "-q", "--no-confirm")[0] == 0
+
+
 @pytest.mark.parametrize("target", ["some.txt", "/dev/null"])
 def test_storage_must_be_a_journal(target, write_study, tmp_path, cli, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -662,7 +677,7 @@ def test_storage_must_be_a_journal(target, write_study, tmp_path, cli, monkeypat
     code, _, err = cli("--study", write_study(), "--storage", target)
     assert code == 2 and target in one_line_error(err)
     assert Path("some.txt").read_text() == "my notes\n"
-    assert not Path("/dev/null.lock").exists() and not Path("some.txt.lock").exists()
+    assert not Path("/dev/null.flock").exists() and not Path("some.txt.flock").exists()
 
 
 def test_output_files_are_readable_like_any_other(tmp_path):

@@ -153,7 +153,7 @@ def test_journal_lock_of_a_killed_process_is_free_at_once(tmp_path):
 
     from tuning.storages._storage import FlockLock
 
-    path = str(tmp_path / "j.journal.lock")
+    path = str(tmp_path / "j.journal.flock")
     holder = subprocess.Popen([sys.executable, "-c", f"""
 from tuning.storages._storage import FlockLock
 import time

@@ -93,7 +93,7 @@ def _journal(file: Path) -> JournalStorage:
         else True
     try:
         runs = RunFile(runs_path(file))
-        backend = GuardedJournalBackend(str(file), FlockLock(f"{file}.lock"), writable=writable,
+        backend = GuardedJournalBackend(str(file), FlockLock(lock_path(file)), writable=writable,
                                         run_file=runs)
         storage = JournalStorage(backend)
         _RUN_FILES[storage] = runs
@@ -115,6 +115,13 @@ def _make_folder(file: Path) -> None:
         raise RuntimeError(f"cannot create the journal {file}: {what} {folder.resolve()} was "
                            f"refused ({refused}); run gw-tune in a folder you may write to, or "
                            f"give --storage (a journal file path elsewhere or a database URL)")
+
+
+def lock_path(journal: Path) -> str:
+    """The journal's flock file: not `JOURNAL.lock`, the file Optuna's own journal locks create
+    and remove. Left behind (as flock files are), it made every write of plain Optuna to the
+    journal wait out its 30 s grace period and then delete the file under a running gw-tune."""
+    return f"{journal}.flock"
 
 
 class FlockLock(JournalFileOpenLock):  # Optuna's public lock type; none of its workings
