@@ -21,9 +21,10 @@ import pandas as pd
 
 from agent import Params
 from reports import _plots as plots
+from reports._data import paper_set
 from reports._files import OutputDir
 from reports._html import Section, page
-from reports._validate import validate
+from reports._validate import run_sets
 from tuning import (
     CONFIRM_FIRST_DRAW,
     DEATH_AGGREGATES,
@@ -38,10 +39,11 @@ ALPHA = 0.05
 DPI = 110
 
 
-def held_out(spec: StudySpec, chosen: Params, draws: int) -> pd.DataFrame:
-    """The held-out test's per-draw rows of `chosen` and paper-final (`run_benchmark`'s
-    `held_out`)."""
-    return validate(spec, chosen, draws=draws).per_draw
+def held_out(spec: StudySpec, picks: dict[str, Params], draws: int) -> pd.DataFrame:
+    """The held-out per-draw rows of every set in `picks` and of paper-final (`run_benchmark`'s
+    `held_out`), in one pass over the draws: each draw's worlds are built once for all of them."""
+    sets = {**picks, "paper-final": paper_set(spec, "paper-final")}
+    return run_sets(spec, sets, draws=draws)[0]
 
 
 # ----------------------------------------------------------------------------- analysis

@@ -87,9 +87,22 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
     `first_draw`, 200,000 by default, of the study's suite seed, or of `seed`) and test chosen
     against paper-final."""
     seed = spec.suite.seed if seed is None else seed
-    check_validation(spec, draws, seed)
-    numbers = range(first_draw, first_draw + draws)
     sets = {"chosen": chosen, **{p: paper_set(spec, p) for p in PAPER_SETS}}
+    per_draw, runs = run_sets(spec, sets, draws=draws, seed=seed, first_draw=first_draw)
+    rates = [_rate_row(name, int(runs.loc[name, "deaths"]), int(runs.loc[name, "runs"]))
+             for name in runs.index]
+    differences = _paired(per_draw, spec)
+    return Validation(seed, tuple(range(first_draw, first_draw + draws)), per_draw, differences,
+                      pd.DataFrame(rates), _sentence(differences, spec, draws, rates))
+
+
+def run_sets(spec: StudySpec, sets: dict[str, Params], *, draws: int, seed: int | None = None,
+             first_draw: int = HOLDOUT_FIRST_DRAW) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Every set of `sets` on the same `draws` draws from `first_draw` (common random numbers),
+    each draw's worlds built once for all of them: one row per (set, draw) with the means over
+    the environments and the deaths, and per set its deaths and runs (indexed by set)."""
+    seed = spec.suite.seed if seed is None else seed
+    check_validation(spec, draws, seed)
     runs: dict[str, list[pd.DataFrame]] = {name: [] for name in sets}
     for start in range(first_draw, first_draw + draws, CHUNK):
         chunk = range(start, min(start + CHUNK, first_draw + draws))
@@ -98,18 +111,17 @@ def validate(spec: StudySpec, chosen: Params, *, draws: int = DEFAULT_DRAWS,
             runs[name].append(run_suite(params, iterations=spec.suite.iterations,
                                         draws=len(chunk), seed=seed, envs=spec.suite.envs,
                                         first_draw=chunk[0]))
-    frames, rates = [], []
+    frames, totals = [], []
     for name, parts in runs.items():
         frame_runs = pd.concat(parts, ignore_index=True)
         grouped = frame_runs.groupby("draw")
         frame = grouped[list(METRICS)].mean()
         frame["deaths"] = grouped["died"].sum().astype(int)
         frames.append(frame.reset_index().assign(set=name))
-        rates.append(_rate_row(name, int(frame_runs["died"].sum()), len(frame_runs)))
+        totals.append({"set": name, "deaths": int(frame_runs["died"].sum()),
+                       "runs": len(frame_runs)})
     per_draw = pd.concat(frames, ignore_index=True)[["set", "draw", *COLUMNS]]
-    differences = _paired(per_draw, spec)
-    return Validation(seed, tuple(numbers), per_draw, differences, pd.DataFrame(rates),
-                      _sentence(differences, spec, draws, rates))
+    return per_draw, pd.DataFrame(totals).set_index("set")
 
 
 def held_out_test(study: optuna.Study, spec: StudySpec, trial: int, *,

@@ -32,9 +32,10 @@ from tuning.storages import (
     write_benchmark_record,
 )
 
-HeldOut = Callable[[StudySpec, Params, int], pd.DataFrame]
-"""The held-out test of a parameter set on a number of draws: one row per (set, draw), `set`
-"chosen" or "paper-final", the objectives' per-draw means and the deaths (reports' `validate`)."""
+HeldOut = Callable[[StudySpec, dict[str, Params], int], pd.DataFrame]
+"""The held-out test of named parameter sets on a number of draws, in one pass: one row per (set,
+draw), `set` one of the names or "paper-final", the objectives' per-draw means and the deaths
+(reports' `held_out`)."""
 
 
 def run_benchmark(bench: BenchmarkSpec, storage_url: str | None, *, held_out: HeldOut,
@@ -123,30 +124,40 @@ def _race(spec: StudySpec, study: optuna.Study, checkpoint: int,
 def _holdout_phase(bench: BenchmarkSpec, storage: optuna.storages.BaseStorage,
                    todo: list[tuple[str, int, StudySpec]], races: dict[str, dict[str, Any]],
                    checkpoint: int, held_out: HeldOut, log: Callable[[str], None]) -> None:
-    """Each new pick and paper-final on the held-out draws; the checkpoint record stored."""
+    """Every new pick and paper-final on the held-out draws, in one pass (each distinct set run
+    once: seeds often share a pick, a baseline or the reference); the checkpoint records stored."""
     start = time.perf_counter()
     problem = bench.problem
     draws = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + bench.holdout_draws)
-    prepare_environments(problem.suite.envs, seed=problem.suite.seed, draws=draws)
-    metrics = [o.metric for o in problem.objectives]
-    for sampler, seed, spec in todo:
+    picked: dict[str, tuple[optuna.Study, int, Params]] = {}
+    for _, _, spec in todo:
         study = _study(storage, spec)
         race = races[spec.name]
-        trials = study.get_trials(deepcopy=False)
         number = race["pick"]["trial"] if race["pick"] else _reference(study, spec)
-        per_draw = held_out(spec, trial_params(trials[number]), bench.holdout_draws).set_index(
-            "set")
-        held = {name: {column: [float(v) for v in np.asarray(per_draw.loc[name, column])]
-                       for column in (*metrics, "deaths")} for name in ("chosen", "paper-final")}
+        picked[spec.name] = study, number, trial_params(study.get_trials(deepcopy=False)[number])
+    distinct = {params: f"set {i}" for i, params in enumerate(dict.fromkeys(
+        params for _, _, params in picked.values()))}
+    per_draw = held_out(problem, {name: params for params, name in distinct.items()},
+                        bench.holdout_draws).set_index("set")
+    metrics = [o.metric for o in problem.objectives]
+
+    def values(name: str) -> dict[str, list[float]]:
+        return {column: [float(v) for v in np.asarray(per_draw.loc[name, column])]
+                for column in (*metrics, "deaths")}
+
+    for sampler, seed, spec in todo:
+        study, number, params = picked[spec.name]
+        trials = study.get_trials(deepcopy=False)
         record = {"sampler": sampler, "seed": seed, "checkpoint": checkpoint,
                   "complete": sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials),
-                  "trial": number, **race,
+                  "trial": number, **races[spec.name],
                   "search": dict(zip(metrics, trials[number].values, strict=True)),
-                  "held_out": held, "runs_per_draw": len(problem.suite.envs),
-                  "draws": [draws[0], draws[-1]]}
+                  "held_out": {"chosen": values(distinct[params]),
+                               "paper-final": values("paper-final")},
+                  "runs_per_draw": len(problem.suite.envs), "draws": [draws[0], draws[-1]]}
         write_benchmark_record(study, checkpoint, record)
-    log(f"  held-out tests at {checkpoint}: {len(todo)} picks on {bench.holdout_draws} draws, "
-        f"{time.perf_counter() - start:.1f} s")
+    log(f"  held-out tests at {checkpoint}: {len(todo)} picks ({len(distinct)} distinct sets) on "
+        f"{bench.holdout_draws} draws, {time.perf_counter() - start:.1f} s")
 
 
 def _reference(study: optuna.Study, spec: StudySpec) -> int:
