@@ -9,7 +9,7 @@ study: final
 samplers: [oat, random, tpe, nsga2, gp]   # gp only where PyTorch is installed
 seeds: 5
 checkpoints: [25, 50, 100]   # complete trials, the two baselines included
-holdout_draws: 200   # the main command's held-out test: it detects differences of ~0.06-0.08
+holdout_draws: 200   # as the main command's held-out test: it detects differences of ~0.06-0.08
 options:
   nsga2: {population_size: 20}   # the default 50 would leave 100 trials at two generations
 # A cheaper race than final's (30 candidates, up to 10 blocks of 10 draws: up to 28,800 runs, 160

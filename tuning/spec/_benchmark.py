@@ -113,7 +113,7 @@ def parse_benchmark(data: Any, path: str) -> BenchmarkSpec:
     bench = BenchmarkSpec(name=name, description=str(top.get("description", "")), problem=problem,
                           samplers=tuple(samplers), checkpoints=checkpoints,
                           seeds=_integer(c, top, "seeds", 5, 1, MAX_SEEDS),
-                          holdout_draws=_integer(c, top, "holdout_draws", 20, 2, 1000),
+                          holdout_draws=_integer(c, top, "holdout_draws", 200, 2, 1000),
                           options={k: dict(v) for k, v in options.items()}, path=path,
                           study=str(top["study"]))
     for sampler in bench.samplers:  # every study file must parse (names, sampler options)
