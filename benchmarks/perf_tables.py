@@ -306,7 +306,8 @@ BENCHMARKS: dict[str, tuple[str, str, str, Callable[[list[dict]], str]]] = {
         f"python benchmarks/perf_tables.py record tuning_speed -- --pg {PG}", tuning_speed),
     "trial_overhead": (
         "Sampler and storage time per trial as a study grows",
-        "The final study with `iterations: 2` (a near-free objective), 1,000 trials in one "
+        "The final study with `iterations: 2` (a near-free objective) and multivariate TPE "
+        "throughout (the study's GP asks are tuning_speed's), 1,000 trials in one "
         "process: means over trials 1–100, 51–150 and the last 100. What grows is the TPE "
         "sampler (its Parzen estimator has one component per trial, by TPE's design); the "
         "storage's part is flat.",

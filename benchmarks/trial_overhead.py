@@ -2,7 +2,7 @@
 
     python benchmarks/trial_overhead.py [--trials 1000] [--pg URL] [--json]
 
-The final study with `iterations: 2` (a near-free objective: 180 runs of 2 steps) run to
+The final study with `iterations: 2` (a near-free objective: 180 runs of 2 steps) and TPE run to
 --trials in one process on a fresh journal file and, with --pg, on a fresh PostgreSQL study
 (deleted afterwards). Overhead is what the search loop measures for each trial it stores: its
 time outside the evaluation — the sampler's ask, reading other processes' trials, the one write
@@ -26,11 +26,15 @@ from tuning import StudySpec, load_study, run_study
 
 
 def near_free(name: str) -> StudySpec:
-    """The final study with `iterations: 2`: 180 runs of 2 steps, a near-free objective."""
+    """The final study with `iterations: 2`: 180 runs of 2 steps, a near-free objective, and
+    multivariate TPE throughout. The final study's own sampler asks GP for its first 200 trials,
+    whose cost (seconds an ask, by GP's design) would hide the sampler and storage overhead this
+    series follows; tuning_speed.py measures the study as it is."""
     spec = load_study("final")
     # fixed.iterations too: a stored study's file must read back (its T agrees with the suite's)
     return dataclasses.replace(spec, name=name, suite=dataclasses.replace(spec.suite, iterations=2),
-                               fixed=spec.fixed.replace(iterations=2))
+                               fixed=spec.fixed.replace(iterations=2),
+                               sampler=type(spec.sampler)(name="tpe", seed=spec.sampler.seed))
 
 
 def measure(storage: str, trials: int) -> dict[str, float]:
