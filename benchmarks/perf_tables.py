@@ -135,8 +135,8 @@ def agent_speed(runs: list[dict]) -> str:
 
 def tuning_speed(runs: list[dict]) -> str:
     labels = [("first", "first run (empty numba and environment caches), `--workers auto`",
-               "≤ 20 s"),
-              ("warm", "warm, `--workers auto`, journal", "≤ 12 s, ≤ 1.6× floor"),
+               "search + race ≤ 300 s"),
+              ("warm", "warm, `--workers auto`, journal", ""),
               ("journal-2", "warm, `--workers 2`, journal", ""),
               ("postgresql-2", "warm, `--workers 2`, PostgreSQL", "≤ 1.3× the journal"),
               ("floor", "floor: the same sets one after another ÷ cores, + preparation", ""),
@@ -232,6 +232,7 @@ def pick_holdout(runs: list[dict]) -> str:
 
 def hosts(runs: list[dict]) -> str:
     rows = []
+    targets = ("exactly 200 complete", "exactly 1,000 complete; ≤ 30 ms in the last 100")
     for label, index in (("near-free, 1,000 trials", 1), ("final study, 200 trials", 0)):
         rounds = [r[index] for r in runs if len(r) > index]
         rows.append([label, ", ".join(sorted({str(dict(x["states"])) for x in rounds})),
@@ -240,7 +241,7 @@ def hosts(runs: list[dict]) -> str:
                      spread([v for x in rounds for v in x["overhead_ms_last_100"]], "{:.1f}",
                             " ms"),
                      spread([v for x in rounds for v in x["overhead_cpu_ms_per_trial"]], "{:.1f}",
-                            " ms"), "≤ 30 ms"])
+                            " ms"), targets[index]])
     return table(["round", "trial states", "wall, mean", "wall, last 100 trials", "CPU, mean",
                   "target"], rows)
 
@@ -298,12 +299,16 @@ BENCHMARKS: dict[str, tuple[str, str, str, Callable[[list[dict]], str]]] = {
     "tuning_speed": (
         "The main command's speed",
         "`gw-tune --study final --trials 200 --no-confirm` (the search; the race comes on top) run "
-        "as a shell runs it, start-up included, 5 repeats, against the floor measured in the same "
+        "as a shell runs it, start-up included, 2 repeats, against the floor measured in the same "
         "repeat (the run's 200 parameter sets evaluated again one after another in one process, "
         "divided by the cores, plus the environments' preparation). \"Ready\" is the environments' "
         "preparation and the kernel's loading; the per-trial figure is the sampler and storage "
-        "time the run's session record holds.",
-        f"python benchmarks/perf_tables.py record tuning_speed -- --pg {PG}", tuning_speed),
+        "time the run's session record holds. The study's GP sampler is the time (its asks, about "
+        "half a second a trial, against a few milliseconds for TPE): the target is issue 20's, "
+        "search and race together within 5 minutes (the race took 21–22 s more: Picks on fresh "
+        "draws, below); the floors are what the objective alone costs.",
+        f"python benchmarks/perf_tables.py record tuning_speed -- --repeat 2 --pg {PG}",
+        tuning_speed),
     "trial_overhead": (
         "Sampler and storage time per trial as a study grows",
         "The final study with `iterations: 2` (a near-free objective) and multivariate TPE "
@@ -329,8 +334,13 @@ BENCHMARKS: dict[str, tuple[str, str, str, Callable[[list[dict]], str]]] = {
         "Two hosts on one database",
         "Two `gw-tune … --workers 2 --no-confirm` commands started together on one PostgreSQL "
         "study, on one 2-core machine, environment cache warm: the trial states (exactly the "
-        "count complete is the target) and each session's sampler and storage time per trial.",
-        f"python benchmarks/perf_tables.py record hosts --runs 3 -- --pg {PG}", hosts),
+        "count complete is the target; FAIL trials are the surplus ones two sessions finishing "
+        "at once store) and each session's sampler and storage time per trial. Both rounds ask "
+        "GP for the first 200 trials (the final study's sampler; seconds an ask with two hosts "
+        "on two cores), so the per-trial means are GP's; the near-free round's last 100 trials "
+        "(TPE's, the study's trials ~800–1,000) are the sampler and storage overhead that "
+        "bounds the hosts one database serves.",
+        f"python benchmarks/perf_tables.py record hosts -- --pg {PG}", hosts),
     "pick_holdout": (
         "Picks on fresh draws",
         "For each sampler seed, the main job in a fresh storage (seed 0's study then resumed to "

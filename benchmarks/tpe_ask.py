@@ -4,8 +4,9 @@
 
 Runs the final study with `iterations: 2` (a near-free objective) to --trials on a throw-away
 journal, then for each --at size n copies its first n trials into two in-memory studies, one with
-Optuna's `TPESampler` and one with the study's sampler (`tuning.build_sampler`: the subclass in
-`tuning/samplers/_tpe.py`; both multivariate, seed 0), checks that they sample the same parameters,
+Optuna's `TPESampler` and one with that study's sampler (`tuning.build_sampler` of its TPE: the
+subclass in `tuning/samplers/_tpe.py`; both multivariate, seed 0; the final study's own first 200
+trials are GP's), checks that they sample the same parameters,
 and times `sample_relative` on each, the calls interleaved so that both see the same phases of a
 noisy machine. Prints min / median ms (with --json: as JSON, by trials).
 """
@@ -23,7 +24,7 @@ from pathlib import Path
 import optuna
 from trial_overhead import near_free  # benchmarks/, beside this script
 
-from tuning import build_sampler, load_study, open_storage, run_study
+from tuning import build_sampler, open_storage, run_study
 
 
 def _stored_trials(trials: int) -> tuple[list[optuna.trial.FrozenTrial], list]:
@@ -55,7 +56,7 @@ def main() -> None:
     rows: dict[str, dict[str, dict[str, float]]] = {}
     for n in args.at:
         theirs = _ask(stored[:n], directions, optuna.samplers.TPESampler(multivariate=True, seed=0))
-        ours = _ask(stored[:n], directions, build_sampler(load_study("final").sampler, 0))
+        ours = _ask(stored[:n], directions, build_sampler(near_free("tpe-ask").sampler, 0))
         assert theirs() == ours(), "the two samplers disagree"
         times: dict[str, list[float]] = {"optuna": [], "ours": []}
         for _ in range(args.calls):
