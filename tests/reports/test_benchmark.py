@@ -187,8 +187,8 @@ def test_the_shipped_benchmark():
     assert bench.problem.fingerprint == load_study("final").fingerprint  # the main study's problem
     assert set(bench.samplers) | set(bench.skipped) == {"oat", "random", "tpe", "nsga2", "gp"}
     assert bench.seeds == 5 and bench.checkpoints == (25, 50, 100) and bench.holdout_draws == 200
-    assert bench.race_cap == (12 + 2) * 5 * 4 * 9
-    assert [bench.budget(c) for c in bench.checkpoints] == [c * 180 + 2520 for c in (25, 50, 100)]
+    assert bench.race_cap == (12 + 2) * 10 * 5 * 9
+    assert [bench.budget(c) for c in bench.checkpoints] == [c * 180 + 6300 for c in (25, 50, 100)]
     assert "benchmark" not in shipped_studies()  # beside the studies, not one of them
 
 
