@@ -5,9 +5,9 @@ At each checkpoint (a number of complete search trials) the study's confirmation
 trial from the trials so far, and that pick runs on the held-out draws next to paper-final; the
 result is stored in the study (`benchmark:<checkpoint>`), so a second run reads it instead of
 computing it again. Work runs phase by phase (every study's search to the checkpoint, then every
-race, then every held-out test), so each phase's environments are built once and stay in the
-cache; the searches run on every core, one study per process (`forked_map`), each with one
-worker (deterministic for its seed).
+race, then the held-out tests of every pick in one pass over the draws), so each phase's
+environments are built once; the searches run on every core, one study per process
+(`forked_map`), each with one worker (deterministic for its seed).
 """
 
 from __future__ import annotations
