@@ -54,9 +54,10 @@ def main() -> None:
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     stored, directions = _stored_trials(max(args.trials, *args.at))
     rows: dict[str, dict[str, dict[str, float]]] = {}
+    tpe = near_free("tpe-ask").sampler
     for n in args.at:
         theirs = _ask(stored[:n], directions, optuna.samplers.TPESampler(multivariate=True, seed=0))
-        ours = _ask(stored[:n], directions, build_sampler(near_free("tpe-ask").sampler, 0))
+        ours = _ask(stored[:n], directions, build_sampler(tpe, 0))
         assert theirs() == ours(), "the two samplers disagree"
         times: dict[str, list[float]] = {"optuna": [], "ours": []}
         for _ in range(args.calls):

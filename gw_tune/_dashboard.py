@@ -30,12 +30,21 @@ def read_only(app: WSGIApp, port: int) -> WSGIApp:
         if environ.get("REQUEST_METHOD") not in READ_METHODS:
             return _refuse(start_response, "405 Method Not Allowed",
                            "gw-tune serves the dashboard read-only")
-        # optuna-dashboard 0.21 reads `request.headers["Accept-Encoding"]` for /static/* and
-        # /favicon.ico, a KeyError (500) without one; none means any encoding, identity included.
-        environ.setdefault("HTTP_ACCEPT_ENCODING", "identity")
         return app(environ, start_response)
 
     return guarded
+
+
+def with_accept_encoding(app: WSGIApp) -> WSGIApp:
+    """`app` given an `Accept-Encoding` when the client sent none: optuna-dashboard 0.21 reads
+    `request.headers["Accept-Encoding"]` for /static/* and /favicon.ico, a KeyError (500)
+    without one; none means any encoding, identity included."""
+
+    def defaulted(environ: dict[str, Any], start_response: Callable[..., Any]) -> Iterable[bytes]:
+        environ.setdefault("HTTP_ACCEPT_ENCODING", "identity")
+        return app(environ, start_response)
+
+    return defaulted
 
 
 def _refuse(start_response: Callable[..., Any], status: str, reason: str) -> list[bytes]:
@@ -60,5 +69,5 @@ class _Quiet(WSGIRequestHandler):
 def serve(app: WSGIApp, port: int) -> WSGIServer:
     """A threaded WSGI server for `app` behind `read_only`, on 127.0.0.1:`port` (OSError: the
     port is taken, say)."""
-    return make_server("127.0.0.1", port, read_only(app, port), server_class=_ThreadingServer,
-                       handler_class=_Quiet)
+    return make_server("127.0.0.1", port, read_only(with_accept_encoding(app), port),
+                       server_class=_ThreadingServer, handler_class=_Quiet)

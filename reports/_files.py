@@ -16,7 +16,7 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
-from tuning import ConfigError
+from tuning import ConfigError, pid_alive
 
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
 """Cells starting with these are formulas to a spreadsheet (CSV injection)."""
@@ -66,8 +66,7 @@ def replacing_folder(path: Path, ours: Callable[[Path], bool]) -> Iterator[Path]
         os.chmod(work, 0o777 & ~_umask())  # mkdtemp makes 0700; outputs are ordinary folders
         yield work
         _sync_folder(work)
-        if _swap(work, path):  # `work` now holds the old folder
-            shutil.rmtree(work, ignore_errors=True)
+        _swap(work, path)  # `work` now holds the old folder, or is gone: deleted below
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -91,18 +90,8 @@ def _remove_stale(path: Path) -> None:
     prefix = _temp_prefix(path)
     for entry in path.parent.glob(f"{prefix}*.tmp"):
         pid = entry.name[len(prefix):].split(".", 1)[0]
-        if entry.is_dir() and not entry.is_symlink() and pid.isdigit() and not _alive(int(pid)):
+        if entry.is_dir() and not entry.is_symlink() and pid.isdigit() and not pid_alive(int(pid)):
             shutil.rmtree(entry, ignore_errors=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's
-        pass
-    return True
 
 
 def _sync_folder(folder: Path) -> None:

@@ -129,15 +129,16 @@ def _holdout_phase(bench: BenchmarkSpec, storage: optuna.storages.BaseStorage,
     start = time.perf_counter()
     problem = bench.problem
     draws = range(HOLDOUT_FIRST_DRAW, HOLDOUT_FIRST_DRAW + bench.holdout_draws)
-    picked: dict[str, tuple[optuna.Study, int, Params]] = {}
+    picked: dict[str, tuple[optuna.Study, list[optuna.trial.FrozenTrial], int]] = {}
+    labels: dict[Params, str] = {}  # each distinct pick's name in the held-out run
     for _, _, spec in todo:
         study = _study(storage, spec)
+        trials = study.get_trials(deepcopy=False)
         race = races[spec.name]
         number = race["pick"]["trial"] if race["pick"] else _reference(study, spec)
-        picked[spec.name] = study, number, trial_params(study.get_trials(deepcopy=False)[number])
-    distinct = {params: f"set {i}" for i, params in enumerate(dict.fromkeys(
-        params for _, _, params in picked.values()))}
-    per_draw = held_out(problem, {name: params for params, name in distinct.items()},
+        picked[spec.name] = study, trials, number
+        labels.setdefault(trial_params(trials[number]), f"set {len(labels)}")
+    per_draw = held_out(problem, {name: params for params, name in labels.items()},
                         bench.holdout_draws).set_index("set")
     metrics = [o.metric for o in problem.objectives]
 
@@ -146,17 +147,16 @@ def _holdout_phase(bench: BenchmarkSpec, storage: optuna.storages.BaseStorage,
                 for column in (*metrics, "deaths")}
 
     for sampler, seed, spec in todo:
-        study, number, params = picked[spec.name]
-        trials = study.get_trials(deepcopy=False)
+        study, trials, number = picked[spec.name]
         record = {"sampler": sampler, "seed": seed, "checkpoint": checkpoint,
                   "complete": sum(t.state == optuna.trial.TrialState.COMPLETE for t in trials),
                   "trial": number, **races[spec.name],
                   "search": dict(zip(metrics, trials[number].values, strict=True)),
-                  "held_out": {"chosen": values(distinct[params]),
+                  "held_out": {"chosen": values(labels[trial_params(trials[number])]),
                                "paper-final": values("paper-final")},
                   "runs_per_draw": len(problem.suite.envs), "draws": [draws[0], draws[-1]]}
         write_benchmark_record(study, checkpoint, record)
-    log(f"  held-out tests at {checkpoint}: {len(todo)} picks ({len(distinct)} distinct sets) on "
+    log(f"  held-out tests at {checkpoint}: {len(todo)} picks ({len(labels)} distinct sets) on "
         f"{bench.holdout_draws} draws, {time.perf_counter() - start:.1f} s")
 
 

@@ -246,7 +246,8 @@ class Evaluators:
             if self.stopped_at is not None and now - max(self.heard[i], self.stopped_at) \
                     > self.stop_wait:
                 self._abandon(i, silent)
-            elif i not in self.warned and self.walls and silent > self._silence_limit():
+            elif (i not in self.warned and self.walls and silent > self.silence_floor
+                  and silent > self._silence_limit()):  # the floor first: the median is dearer
                 self.warned.add(i)
                 warn(f"evaluator process {self.procs[i].pid} has sent nothing for {silent:.0f} s "
                      f"(the median trial takes {statistics.median(self.walls):.1f} s): stopped "
@@ -580,13 +581,13 @@ def _loop(state: Search, flight: collections.deque[_Ticket], *, target: int, wor
                 pool.submit(ticket.job, ticket.values)
                 flight.append(ticket)
             if not flight:
+                state.killed = list(pool.killed.values())
                 break
             ticket = flight[0]
             state.charge(busy)
             outcome = pool.result(ticket.job)  # EvaluatorDied: the run's one line says it all
             busy = _clock()
             flight.popleft()
-            state.killed = list(pool.killed.values())
             if not outcome.ran:
                 state.drop(ticket, outcome.error or "")
                 continue

@@ -24,7 +24,7 @@ from tuning._lazy import lazy_exports
 
 _PUBLIC = {
     "_storage": ("DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
-                 "reap_dead_trials", "run_file", "worker_id"),
+                 "pid_alive", "reap_dead_trials", "run_file", "worker_id"),
     "_journal": ("warn",),
     "_inspect": ("StudyNotFound", "feasible", "list_studies", "load", "metric_names", "snapshot",
                  "summary"),
@@ -39,7 +39,7 @@ _PUBLIC = {
 
 __all__ = [
     "DEFAULT_STORAGE", "MAX_RETRIES", "connection_lost", "describe", "open_storage",
-    "reap_dead_trials", "run_file", "worker_id", "warn", "StudyNotFound", "feasible",
+    "pid_alive", "reap_dead_trials", "run_file", "worker_id", "warn", "StudyNotFound", "feasible",
     "list_studies", "load", "metric_names", "snapshot", "summary", "schema", "NotAGwTuneStudy",
     "Pick", "aggregates",
     "baseline_name", "baseline_trial", "baseline_trials", "benchmark_record", "fail_reason",
@@ -93,6 +93,7 @@ if TYPE_CHECKING:
         connection_lost,
         describe,
         open_storage,
+        pid_alive,
         reap_dead_trials,
         run_file,
         worker_id,

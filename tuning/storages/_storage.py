@@ -279,7 +279,12 @@ def _alive(worker: str) -> bool:
         return True
     if host != socket.gethostname() or not pid_text.isdigit():
         return True
-    pid = int(pid_text)
+    return pid_alive(int(pid_text), started)
+
+
+def pid_alive(pid: int, started: str = "?") -> bool:
+    """Process `pid` of this host is alive (another user's counts: it exists) and, unless
+    `started` is "?", is the one that started then (not a reused pid)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
