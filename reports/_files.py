@@ -107,23 +107,22 @@ _RENAME_EXCHANGE = 2
 _AT_FDCWD = -100
 
 
-def _swap(new: Path, path: Path) -> bool:
-    """Put folder `new` at `path`; True if the old folder at `path` is now at `new`. Atomic when
+def _swap(new: Path, path: Path) -> None:
+    """Put folder `new` at `path`; the old folder at `path`, if any, is then at `new`. Atomic when
     there is no old folder or it is empty (rename(2)), or with Linux's renameat2 exchange; else
     two renames, with `path` missing between them."""
     try:
         os.rename(new, path)  # onto nothing, or onto an empty folder
-        return False
+        return
     except OSError as exc:
         if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
             raise
     if _exchange(new, path):
-        return True
+        return
     aside = _temp_folder(path)
     os.replace(path, aside)  # an empty folder replaced by the old one
     os.rename(new, path)
     os.rename(aside, new)
-    return True
 
 
 def _exchange(a: Path, b: Path) -> bool:
