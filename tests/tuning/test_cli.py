@@ -192,6 +192,14 @@ def test_postgresql_without_its_extra_says_which_to_install(write_study, cli, mo
         assert "needs the `postgres` extra" in one_line_error(err) and "'.[postgres]'" in err
 
 
+def test_a_bare_postgresql_url_uses_the_installed_driver(pg_url, cli):
+    """SQLAlchemy 2.1 maps `postgresql://` to psycopg 3, which the `postgres` extra does not
+    install: the bare URL failed, saying to install the psycopg2 already there."""
+    bare = "postgresql://" + pg_url.split("://", 1)[1]
+    code, _, err = cli("studies", "--storage", bare)
+    assert code == 0, err
+
+
 def test_another_missing_database_driver_is_named(cli, monkeypatch):
     monkeypatch.setitem(sys.modules, "pymysql", None)
     code, _, err = cli("studies", "--storage", "mysql+pymysql://nobody@127.0.0.1/test")

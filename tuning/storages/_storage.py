@@ -155,7 +155,7 @@ def _rdb(url: str) -> optuna.storages.RDBStorage:
     kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else None
     for attempt in range(5):
         try:
-            return rdb_storage(url, engine_kwargs=kwargs,
+            return rdb_storage(_with_driver(url), engine_kwargs=kwargs,
                                heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
                                heartbeat_stale_trial_callback=RetryHeartbeatStaleTrialCallback(
                                    max_retry=MAX_RETRIES))
@@ -202,6 +202,14 @@ def connection_lost(exc: BaseException) -> str | None:
 def _reason(exc: BaseException | None) -> str:
     """A driver's error on one line, shortened, any URL in it without its password."""
     return hide_passwords(" ".join(str(exc).split())[:200])
+
+
+def _with_driver(url: str) -> str:
+    """`url` with gw-tune's PostgreSQL driver named: SQLAlchemy 2.1 made psycopg 3 the driver of a
+    bare `postgresql://`, where the `postgres` extra installs psycopg2 (so a bare URL failed
+    with psycopg2 installed, told to install it)."""
+    bare = "postgresql://"
+    return "postgresql+psycopg2://" + url[len(bare):] if url.startswith(bare) else url
 
 
 def _missing_driver(url: str, exc: ImportError) -> str:
